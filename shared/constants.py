@@ -1,0 +1,72 @@
+"""Numbers from the paper, the BioTac and the PA-10, each named once.
+
+Section and equation numbers refer to Veiga, Peters, Hermans, IEEE Trans. Haptics 2018;
+DESIGN.md sections 5-6 give the sources of the sensor and arm facts.
+"""
+
+import numpy as np
+
+# --- Timing (paper §2.2, §3.1) -----------------------------------------------------------
+FRAME_HZ = 100  # every BioTac channel, the predictor and the controller run at 100 Hz
+FRAME_DT = 1.0 / FRAME_HZ
+PAC_PER_FRAME = 22  # Pac is sampled at 2.2 kHz and delivered in batches of 22 per frame
+PAC_HZ = FRAME_HZ * PAC_PER_FRAME
+SUBSTEPS = PAC_PER_FRAME  # physics substeps per frame: one Pac sample per step (DESIGN §5)
+PHYSICS_DT = FRAME_DT / SUBSTEPS
+
+# --- BioTac layout (eq. 2) -----------------------------------------------------------------
+N_ELECTRODES = 19
+FEATURE_SIZE = N_ELECTRODES + PAC_PER_FRAME + 3  # x_t = [E, Pac(22), Pdc, Tdc, Tac]: 44
+ADC_MAX = 4095  # 12-bit raw counts
+
+# Electrode positions (mm) and outward normals in the sensor frame: +x toward the tip, pad on
+# -z (balakumar-s/biotac_force_net, TAMS Gazebo plugin; DESIGN §6).
+ELECTRODE_POSITIONS_MM = np.array(
+    [
+        [0.993, -4.855, -1.116], [-2.700, -3.513, -3.670], [-6.200, -3.513, -3.670],
+        [-8.000, -4.956, -1.116], [-10.500, -3.513, -3.670], [-13.400, -4.956, -1.116],
+        [4.763, 0.000, -2.330], [3.031, -1.950, -3.330], [3.031, 1.950, -3.330],
+        [1.299, 0.000, -4.330], [0.993, 4.855, -1.116], [-2.700, 3.513, -3.670],
+        [-6.200, 3.513, -3.670], [-8.000, 4.956, -1.116], [-10.500, 3.513, -3.670],
+        [-13.400, 4.956, -1.116], [-2.800, 0.000, -5.080], [-9.800, 0.000, -5.080],
+        [-13.600, 0.000, -5.080],
+    ]
+)
+ELECTRODE_NORMALS = np.array(
+    [
+        [0.196, -0.956, -0.220], [0.000, -0.692, -0.722], [0.000, -0.692, -0.722],
+        [0.000, -0.976, -0.220], [0.000, -0.692, -0.722], [0.000, -0.976, -0.220],
+        [0.500, 0.000, -0.866], [0.500, 0.000, -0.866], [0.500, 0.000, -0.866],
+        [0.500, 0.000, -0.866], [0.196, 0.956, -0.220], [0.000, 0.692, -0.722],
+        [0.000, 0.692, -0.722], [0.000, 0.976, -0.220], [0.000, 0.692, -0.722],
+        [0.000, 0.976, -0.220], [0.000, 0.000, -1.000], [0.000, 0.000, -1.000],
+        [0.000, 0.000, -1.000],
+    ]
+)
+
+# --- Fingertip geometry and skin (DESIGN §5-6; Narang et al., NVlabs/biotac_sim) -----------
+TIP_RADIUS_M = 0.007
+TIP_CYLINDER_M = 0.012  # cylindrical part of the capsule; tip cap centre at x = 0
+SKIN_E_EFFECTIVE_PA = 1.7e6  # Hertz E* of the skin
+TIP_STIFFNESS_N_PER_M = 6000.0  # pybullet contactStiffness near the Hertz value (3000-9000)
+
+# --- Learning problem (eq. 1, §3.3, §4.4) -------------------------------------------------
+HORIZONS_FRAMES = (0, 5, 10, 15, 20)  # tau_f; 0 is detection
+P_THRESH_COUNTS = 8.0  # contact threshold on tared Pdc (original code)
+DQ_THRESH_M = 5e-5  # end-effector displacement per frame above which a contact frame is slip
+LABEL_NO_CONTACT, LABEL_STATIC, LABEL_SLIP = -1, 0, 1
+
+# --- Data collection (§3.2) ---------------------------------------------------------------
+OBJECTS = ("ball", "box", "cup", "marker", "measuring_stick", "tape", "watering_can")
+NOVEL_OBJECT = "plastic_cup"  # the human-robot trial's object, never used for training
+TARGET_PDC = (20.0, 50.0, 80.0)  # tared Pdc targets of the surveying controller
+TRIALS_PER_PRESSURE = 10  # per procedure and object
+SURVEY_SPEED_MAX = 0.05  # m/s, never exceeded by v_des (eq. 10)
+STATIC_HOLD_S = 1.0
+TRAIN_TRIALS, TEST_TRIALS = 7, 3  # split per (object, pressure, procedure)
+
+# --- Stabilization trials (§3.6) ----------------------------------------------------------
+EXIT_LATERAL_STD = 0.05  # m/s, mean 0
+EXIT_NORMAL_MEAN, EXIT_NORMAL_STD = 0.05, 0.05  # m/s
+NO_SLIP_END_S = 2.0
+TRIAL_MAX_S = 10.0

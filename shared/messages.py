@@ -1,0 +1,140 @@
+"""Wire messages, defined once (DESIGN §4): msgspec Structs, MessagePack on the wire.
+
+Decoding is strict: a payload of the wrong type, size or schema version, or carrying a
+non-finite number, raises `MessageError` with one line naming the message and the problem.
+Every stream message carries `seq` (frame index) and `stamp_ns` so that predictions and commands
+trace back to their frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, TypeVar
+
+import msgspec
+from msgspec import Meta
+
+from slipguard.constants import ADC_MAX, N_ELECTRODES, PAC_PER_FRAME, SUBSTEPS
+
+SCHEMA_VERSION = 1
+
+Count = Annotated[int, Meta(ge=0, le=ADC_MAX)]  # raw 12-bit BioTac count
+Seq = Annotated[int, Meta(ge=0)]
+Vec3 = Annotated[list[float], Meta(min_length=3, max_length=3)]
+Quat = Annotated[list[float], Meta(min_length=4, max_length=4)]  # x, y, z, w (pybullet order)
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid slipguard message."""
+
+
+def _check_finite(name: str, value: Any) -> None:
+    """Reject NaN/inf anywhere in a (nested) list of numbers."""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"{name} holds a non-finite number")
+    elif isinstance(value, list | tuple):
+        for v in value:
+            _check_finite(name, v)
+
+
+class _Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Base: schema version check and finiteness of every float field, run on decode too."""
+
+    version: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        if self.version != SCHEMA_VERSION:
+            raise ValueError(f"schema version {self.version}, expected {SCHEMA_VERSION}")
+        for field in self.__struct_fields__:
+            _check_finite(field, getattr(self, field))
+
+
+class BioTacFrame(_Message, frozen=True, kw_only=True):
+    """One 10 ms BioTac frame in raw counts, as ROS `biotac_sensors/BioTacData` (eq. 2)."""
+
+    seq: Seq
+    stamp_ns: Seq
+    sensor_id: str = "biotac0"
+    serial: str = ""
+    electrodes: Annotated[list[Count], Meta(min_length=N_ELECTRODES, max_length=N_ELECTRODES)]
+    pac: Annotated[list[Count], Meta(min_length=PAC_PER_FRAME, max_length=PAC_PER_FRAME)]
+    pdc: Count
+    tdc: Count
+    tac: Count
+
+
+class Material(_Message, frozen=True, kw_only=True):
+    """Surface properties of the touched object that shape the tactile signal (DESIGN §6)."""
+
+    name: str
+    friction: Annotated[float, Meta(ge=0.0)]  # combined Coulomb coefficient mu
+    texture_wavelength_m: Annotated[float, Meta(gt=0.0)]  # vibration f = speed / wavelength
+    roughness: Annotated[float, Meta(ge=0.0)]  # texture vibration gain, 0 = glass-smooth
+    effusivity: Annotated[float, Meta(ge=0.0)]  # thermal effusivity, W s^0.5 / (m^2 K)
+
+
+SubstepFloats = Annotated[list[float], Meta(min_length=SUBSTEPS, max_length=SUBSTEPS)]
+SubstepVec3 = Annotated[list[Vec3], Meta(min_length=SUBSTEPS, max_length=SUBSTEPS)]
+
+
+class ContactState(_Message, frozen=True, kw_only=True):
+    """Simulated fingertip contact over the 22 physics substeps of one frame (sensor frame).
+
+    This is ground truth from the physics engine. The BioTac model turns it into a frame; the
+    slip label never enters it (labels come from kinematics alone).
+    """
+
+    seq: Seq
+    stamp_ns: Seq
+    normal_force: SubstepFloats  # N, >= 0
+    tangential_force: SubstepVec3  # N, force of the object on the skin, tangential part
+    point: SubstepVec3  # m, contact point in the sensor frame
+    normal: SubstepVec3  # unit contact normal in the sensor frame, pointing into the skin
+    slip_velocity: SubstepVec3  # m/s, skin relative to the object at the contact point
+    motor_speed: SubstepFloats  # rad/s, norm of the joint velocities (motor vibration source)
+    material: Material | None = None  # None when nothing is touched
+
+
+class ArmState(_Message, frozen=True, kw_only=True):
+    """Arm pose after a frame: joints, fingertip pose and velocity in the world frame."""
+
+    seq: Seq
+    stamp_ns: Seq
+    joints: Annotated[list[float], Meta(min_length=7, max_length=7)]  # rad
+    tip_position: Vec3  # m, sensor-frame origin in the world
+    tip_orientation: Quat
+    tip_velocity: Vec3  # m/s
+    object_position: Vec3 | None = None  # m, held/touched object (simulation only)
+
+
+class VelocityCommand(_Message, frozen=True, kw_only=True):
+    """Task-space fingertip velocity for the next frame (eq. 10, eq. 11), world frame."""
+
+    seq: Seq
+    stamp_ns: Seq
+    linear: Vec3  # m/s
+    angular: Vec3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad/s
+    mode: str = "track"  # which law produced it: survey, stabilize, hold, safe, ...
+
+
+M = TypeVar("M", bound=_Message)
+
+_encoder = msgspec.msgpack.Encoder()
+_decoders: dict[type, msgspec.msgpack.Decoder] = {}
+
+
+def encode(message: _Message) -> bytes:
+    """MessagePack bytes of a message."""
+    return _encoder.encode(message)
+
+
+def decode(kind: type[M], payload: bytes | bytearray | memoryview) -> M:
+    """Strictly decode `payload` as `kind`; raises MessageError naming the problem."""
+    decoder = _decoders.get(kind)
+    if decoder is None:
+        decoder = _decoders[kind] = msgspec.msgpack.Decoder(kind)
+    try:
+        return decoder.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError) as err:
+        raise MessageError(f"bad {kind.__name__} message: {err}") from None
