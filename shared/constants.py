@@ -55,6 +55,7 @@ HORIZONS_FRAMES = (0, 5, 10, 15, 20)  # tau_f; 0 is detection
 P_THRESH_COUNTS = 8.0  # contact threshold on tared Pdc (original code)
 DQ_THRESH_M = 5e-5  # end-effector displacement per frame above which a contact frame is slip
 LABEL_NO_CONTACT, LABEL_STATIC, LABEL_SLIP = -1, 0, 1
+LABEL_UNKNOWN = -2  # contact frames of recordings without kinematics (no slip label possible)
 
 # --- Data collection (§3.2) ---------------------------------------------------------------
 OBJECTS = ("ball", "box", "cup", "marker", "measuring_stick", "tape", "watering_can")
