@@ -78,9 +78,9 @@ class Trial:
 
     def raw(self) -> np.ndarray:
         """x_t of eq. (2) for every frame, raw counts: (N, 44) float64."""
-        return np.column_stack(
-            [self.electrodes, self.pac, self.pdc, self.tdc, self.tac]
-        ).astype(np.float64)
+        return np.column_stack([self.electrodes, self.pac, self.pdc, self.tdc, self.tac]).astype(
+            np.float64
+        )
 
     def tared(self) -> np.ndarray:
         """x_t of eq. (2) relative to the rest baseline (§3.2): (N, 44) float64."""
