@@ -18,6 +18,11 @@ PHYSICS_DT = FRAME_DT / SUBSTEPS
 N_ELECTRODES = 19
 FEATURE_SIZE = N_ELECTRODES + PAC_PER_FRAME + 3  # x_t = [E, Pac(22), Pdc, Tdc, Tac]: 44
 ADC_MAX = 4095  # 12-bit raw counts
+# Where each channel sits in x_t (eq. 2).
+X_ELECTRODES = slice(0, N_ELECTRODES)
+X_PAC = slice(N_ELECTRODES, N_ELECTRODES + PAC_PER_FRAME)
+X_PDC = N_ELECTRODES + PAC_PER_FRAME
+X_TDC, X_TAC = X_PDC + 1, X_PDC + 2
 
 # Electrode positions (mm) and outward normals in the sensor frame: +x toward the tip, pad on
 # -z (balakumar-s/biotac_force_net, TAMS Gazebo plugin; DESIGN §6).

@@ -1,0 +1,166 @@
+"""The data-collection procedures of §3.2 as a pure, frame-by-frame state machine.
+
+Slip trial: rest (baseline), descend until the target tared Pdc holds, survey along a random
+tangential velocity (|v| <= 0.05 m/s) under the eq. (10) controller, retreat. Static trial: the
+same, but the survey phase is one second of static contact. Inputs are the frame's raw counts
+and the fingertip orientation; output is a world-frame velocity command. No clock, no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from slipguard.constants import (
+    FRAME_HZ,
+    P_THRESH_COUNTS,
+    STATIC_HOLD_S,
+    SURVEY_SPEED_MAX,
+    X_ELECTRODES,
+    X_PDC,
+)
+from slipguard.controller.normal import contact_normal
+from slipguard.controller.survey import SurveyController, SurveyGains
+
+
+class Phase(IntEnum):
+    REST = 0
+    APPROACH = 1
+    SURVEY = 2  # tangential motion (slip trial) or static hold (static trial)
+    RETREAT = 3
+    DONE = 4
+
+
+@dataclass(frozen=True)
+class ProcedurePlan:
+    """One trial's parameters; the random ones are drawn by the caller from the trial seed."""
+
+    procedure: str  # "slip" or "static"
+    target_pdc: float  # tared counts
+    survey_speed: float = 0.0  # m/s, <= SURVEY_SPEED_MAX
+    survey_angle: float = 0.0  # rad, direction in the tangent plane at survey start
+    survey_s: float = 0.8  # duration of the tangential motion (slip trial)
+    rest_frames: int = 20  # no-contact frames averaged into the baseline
+    settle_frames: int = 15  # frames within tolerance before the survey starts
+    settle_tolerance: float = 0.25  # fraction of the target pressure
+    approach_timeout_s: float = 2.5
+    retreat_speed: float = 0.04  # m/s
+    retreat_frames: int = 8  # frames out of contact before the trial ends
+    retreat_timeout_s: float = 1.5
+    approach_direction: tuple[float, float, float] = (0.0, 0.0, -1.0)  # world, before contact
+    gains: SurveyGains = SurveyGains()
+
+    def __post_init__(self) -> None:
+        if self.procedure not in ("slip", "static"):
+            raise ValueError(f"procedure must be 'slip' or 'static', got {self.procedure!r}")
+        if not 0.0 <= self.survey_speed <= SURVEY_SPEED_MAX:
+            raise ValueError(f"survey speed {self.survey_speed} m/s exceeds {SURVEY_SPEED_MAX}")
+        if self.target_pdc <= 0:
+            raise ValueError(f"target pressure must be positive, got {self.target_pdc}")
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (x, y, z, w), pybullet order."""
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def tangent_direction(normal: np.ndarray, angle: float) -> np.ndarray:
+    """Unit vector at `angle` in the plane orthogonal to `normal` (Fig. 5b)."""
+    ref = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    t1 = np.cross(normal, ref)
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(normal, t1)
+    return np.cos(angle) * t1 + np.sin(angle) * t2
+
+
+class CollectionProcedure:
+    """Frame-by-frame driver of one §3.2 trial; `step` returns the next world velocity."""
+
+    def __init__(self, plan: ProcedurePlan) -> None:
+        self.plan = plan
+        self.phase = Phase.REST
+        self.baseline: np.ndarray | None = None  # (44,) x_t order, set after the rest phase
+        self._rest: list[np.ndarray] = []
+        self._pd = SurveyController(plan.target_pdc, plan.gains)
+        self._normal = np.asarray(plan.approach_direction, float)  # toward the object
+        self._v_des = np.zeros(3)
+        self._frames_in_phase = 0
+        self._count = 0  # settle or out-of-contact counter
+        self.reached_target = False  # the target pressure held and the survey phase began
+
+    def step(self, raw: np.ndarray, tip_orientation: np.ndarray) -> np.ndarray:
+        """Advance one frame given x_t in raw counts (44,) and the tip quaternion."""
+        self._frames_in_phase += 1
+        if self.phase == Phase.REST:
+            return self._rest_step(raw)
+        tared = raw - self.baseline
+        pdc = tared[X_PDC]
+        self._update_normal(raw, tip_orientation)
+        if self.phase == Phase.APPROACH:
+            return self._approach_step(pdc)
+        if self.phase == Phase.SURVEY:
+            return self._survey_step(pdc)
+        if self.phase == Phase.RETREAT:
+            return self._retreat_step(pdc)
+        return np.zeros(3)
+
+    def _enter(self, phase: Phase) -> None:
+        self.phase, self._frames_in_phase, self._count = phase, 0, 0
+
+    def _rest_step(self, raw: np.ndarray) -> np.ndarray:
+        self._rest.append(raw)
+        if len(self._rest) >= self.plan.rest_frames:
+            self.baseline = np.mean(self._rest, axis=0)
+            self._enter(Phase.APPROACH)
+        return np.zeros(3)
+
+    def _update_normal(self, raw: np.ndarray, tip_orientation: np.ndarray) -> None:
+        n = contact_normal(raw[X_ELECTRODES], self.baseline[X_ELECTRODES])
+        if n is not None:
+            self._normal = quat_to_matrix(np.asarray(tip_orientation, float)) @ n
+
+    def _approach_step(self, pdc: float) -> np.ndarray:
+        plan = self.plan
+        in_band = abs(pdc - plan.target_pdc) < plan.settle_tolerance * plan.target_pdc
+        self._count = self._count + 1 if in_band else 0
+        if self._count >= plan.settle_frames:
+            self._start_survey()
+        elif self._frames_in_phase > plan.approach_timeout_s * FRAME_HZ:
+            self._enter(Phase.RETREAT)
+        return self._pd.command(pdc, self._normal, np.zeros(3))
+
+    def _start_survey(self) -> None:
+        plan = self.plan
+        if plan.procedure == "slip":
+            self._v_des = plan.survey_speed * tangent_direction(self._normal, plan.survey_angle)
+        self.reached_target = True
+        self._enter(Phase.SURVEY)
+
+    def _survey_step(self, pdc: float) -> np.ndarray:
+        plan = self.plan
+        duration = plan.survey_s if plan.procedure == "slip" else STATIC_HOLD_S
+        if self._frames_in_phase >= duration * FRAME_HZ:
+            self._enter(Phase.RETREAT)
+        return self._pd.command(pdc, self._normal, self._v_des)
+
+    def _retreat_step(self, pdc: float) -> np.ndarray:
+        plan = self.plan
+        self._count = self._count + 1 if pdc < P_THRESH_COUNTS else 0
+        if self._count >= plan.retreat_frames or (
+            self._frames_in_phase > plan.retreat_timeout_s * FRAME_HZ
+        ):
+            self._enter(Phase.DONE)
+        return -plan.retreat_speed * self._normal
+
+    @property
+    def done(self) -> bool:
+        return self.phase == Phase.DONE
