@@ -186,3 +186,24 @@ def load_dataset(root: Path, verify: bool = True) -> list[Trial]:
         read_trial(root / entry["file"], entry["sha256"] if verify else None)
         for entry in manifest["trials"]
     ]
+
+
+def write_dataset(root: Path, trials: list[Trial], source: str) -> dict[str, Any]:
+    """Write trials (each with a unique meta['id']) and their manifest into `root`."""
+    root = Path(root)
+    entries = []
+    for trial in trials:
+        rel = f"trials/{trial.meta['id']}.npz"
+        entries.append(
+            {
+                "id": trial.meta["id"],
+                "file": rel,
+                "sha256": write_trial(root / rel, trial),
+                "object": trial.meta.get("object"),
+                "procedure": trial.meta.get("procedure"),
+                "n_frames": trial.n_frames,
+            }
+        )
+    manifest = {"format_version": FORMAT_VERSION, "source": source, "trials": entries}
+    write_manifest(root, manifest)
+    return manifest
