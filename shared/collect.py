@@ -46,7 +46,7 @@ from slipguard.dataset import (
     write_trial,
 )
 from slipguard.labels import label_frames
-from slipguard.split import test_repetitions
+from slipguard.split import held_out_repetitions
 
 APPROACH_GAP_M = 0.004  # start this far above the surface: a short, untouched descent
 MAX_TRIAL_S = 8.0  # hard cap on a trial's length
@@ -79,7 +79,7 @@ def plan_trials(config: CollectConfig, seed: int) -> list[TrialSpec]:
         for procedure in config.procedures:
             for pdc in config.target_pdc:
                 probe = TrialSpec(obj, procedure, pdc, 0, "")
-                test = test_repetitions(seed, probe.group, config.repetitions)
+                test = held_out_repetitions(seed, probe.group, config.repetitions)
                 for rep in range(config.repetitions):
                     split = "test" if rep in test else "train"
                     specs.append(TrialSpec(obj, procedure, pdc, rep, split))

@@ -14,7 +14,7 @@ import numpy as np
 from slipguard.constants import TEST_TRIALS, TRAIN_TRIALS
 
 
-def test_repetitions(seed: int, group: str, n_reps: int) -> set[int]:
+def held_out_repetitions(seed: int, group: str, n_reps: int) -> set[int]:
     """Which repetition indices of a group are test trials (3 of 10, scaled for other sizes)."""
     n_test = round(n_reps * TEST_TRIALS / (TRAIN_TRIALS + TEST_TRIALS))
     rng = np.random.default_rng([seed, zlib.crc32(group.encode())])

@@ -1,0 +1,135 @@
+"""Wire messages: round trips and strict rejection of bad payloads (DESIGN §4)."""
+
+import contextlib
+import math
+
+import msgspec
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from slipguard.messages import (
+    SCHEMA_VERSION,
+    ArmState,
+    BioTacFrame,
+    ContactState,
+    MessageError,
+    VelocityCommand,
+    decode,
+    encode,
+)
+
+counts = st.integers(0, 4095)
+finite = st.floats(-1e6, 1e6, allow_nan=False)
+vec3 = st.lists(finite, min_size=3, max_size=3)
+
+frames = st.builds(
+    BioTacFrame,
+    seq=st.integers(0, 2**40),
+    stamp_ns=st.integers(0, 2**62),
+    electrodes=st.lists(counts, min_size=19, max_size=19),
+    pac=st.lists(counts, min_size=22, max_size=22),
+    pdc=counts,
+    tdc=counts,
+    tac=counts,
+)
+
+
+def frame_dict(**override):
+    base = {
+        "seq": 3,
+        "stamp_ns": 30_000_000,
+        "electrodes": [3200] * 19,
+        "pac": [2040] * 22,
+        "pdc": 800,
+        "tdc": 1935,
+        "tac": 2055,
+    }
+    base.update(override)
+    return base
+
+
+@given(frames)
+def test_frame_round_trip(frame):
+    assert decode(BioTacFrame, encode(frame)) == frame
+
+
+@given(st.builds(VelocityCommand, seq=st.integers(0, 2**31), stamp_ns=st.integers(0, 2**62),
+                 linear=vec3, angular=vec3))  # fmt: skip
+def test_command_round_trip(cmd):
+    assert decode(VelocityCommand, encode(cmd)) == cmd
+
+
+@pytest.mark.parametrize(
+    "override, problem",
+    [
+        ({"electrodes": [3200] * 18}, "electrodes"),
+        ({"pac": [2040] * 23}, "pac"),
+        ({"pdc": 4096}, "pdc"),
+        ({"pdc": -1}, "pdc"),
+        ({"pdc": 800.5}, "pdc"),
+        ({"seq": "3"}, "seq"),
+        ({"version": SCHEMA_VERSION + 1}, "version"),
+        ({"extra": 1}, "extra"),
+    ],
+)
+def test_frame_rejects_bad_fields(override, problem):
+    payload = msgspec.msgpack.encode(frame_dict(**override))
+    with pytest.raises(MessageError, match=problem) as err:
+        decode(BioTacFrame, payload)
+    assert str(err.value).startswith("bad BioTacFrame message:")
+    assert "\n" not in str(err.value)
+
+
+def test_missing_field_is_named():
+    payload = frame_dict()
+    del payload["pdc"]
+    with pytest.raises(MessageError, match="pdc"):
+        decode(BioTacFrame, msgspec.msgpack.encode(payload))
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_numbers_rejected(bad):
+    payload = msgspec.msgpack.encode({"seq": 1, "stamp_ns": 2, "linear": [0.0, bad, 0.0]})
+    with pytest.raises(MessageError, match="non-finite"):
+        decode(VelocityCommand, payload)
+
+
+def test_non_finite_nested_substep_rejected():
+    good = {
+        "seq": 0,
+        "stamp_ns": 0,
+        "normal_force": [0.0] * 22,
+        "tangential_force": [[0.0, 0.0, 0.0]] * 22,
+        "point": [[0.0, 0.0, 0.0]] * 22,
+        "normal": [[0.0, 0.0, 1.0]] * 22,
+        "slip_velocity": [[0.0, 0.0, 0.0]] * 22,
+        "motor_speed": [0.0] * 22,
+    }
+    decode(ContactState, msgspec.msgpack.encode(good))  # valid
+    bad = dict(good, point=[[0.0, 0.0, 0.0]] * 21 + [[0.0, math.nan, 0.0]])
+    with pytest.raises(MessageError, match="point"):
+        decode(ContactState, msgspec.msgpack.encode(bad))
+
+
+def test_wrong_message_type_rejected():
+    cmd = VelocityCommand(seq=1, stamp_ns=2, linear=[0.0, 0.0, 0.1])
+    with pytest.raises(MessageError, match="BioTacFrame"):
+        decode(BioTacFrame, encode(cmd))
+    with pytest.raises(MessageError, match="ArmState"):
+        decode(ArmState, encode(cmd))
+
+
+@settings(max_examples=300)
+@given(st.binary(max_size=300))
+def test_random_bytes_never_escape_as_other_errors(data):
+    for kind in (BioTacFrame, VelocityCommand, ArmState, ContactState):
+        with contextlib.suppress(MessageError):
+            decode(kind, data)
+
+
+@given(frames, st.integers(0, 215))
+def test_truncated_frames_rejected(frame, cut):
+    payload = encode(frame)
+    with pytest.raises(MessageError):
+        decode(BioTacFrame, payload[: min(cut, len(payload) - 1)])
