@@ -1,0 +1,108 @@
+"""Simulated collection end to end: determinism, resume, label sanity, CLI errors."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from slipguard.collect import collect, plan_trials, run_trial
+from slipguard.config import CollectConfig
+from slipguard.constants import ADC_MAX, LABEL_NO_CONTACT, LABEL_SLIP, LABEL_STATIC
+from slipguard.dataset import load_dataset, read_manifest
+
+SMALL = CollectConfig(objects=["box", "ball"], target_pdc=[50.0], repetitions=2)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds")
+    collect(out, seed=7, config=SMALL, workers=2, progress=False)
+    return out
+
+
+def test_plan_matches_paper_counts():
+    specs = plan_trials(CollectConfig(), seed=0)
+    assert len(specs) == 420
+    assert len({s.id for s in specs}) == 420
+    per_group = {}
+    for s in specs:
+        per_group.setdefault(s.group, []).append(s.split)
+    assert len(per_group) == 7 * 2 * 3
+    assert all(sorted(v) == ["test"] * 3 + ["train"] * 7 for v in per_group.values())
+
+
+def test_same_seed_gives_byte_identical_dataset(dataset, tmp_path):
+    collect(tmp_path, seed=7, config=SMALL, workers=1, progress=False)
+    files = sorted(p.relative_to(dataset) for p in dataset.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    for rel in files:
+        assert (dataset / rel).read_bytes() == (tmp_path / rel).read_bytes(), rel
+
+
+def test_other_seed_differs(dataset):
+    spec = plan_trials(SMALL, seed=7)[0]
+    a = run_trial(spec, 7, SMALL)
+    b = run_trial(spec, 8, SMALL)
+    assert not np.array_equal(a.pac[:50], b.pac[:50])
+
+
+def test_values_in_12_bit_range_and_labels_sane(dataset):
+    trials = load_dataset(dataset)
+    manifest = read_manifest(dataset)
+    assert manifest["complete"] and len(trials) == 8
+    for t in trials:
+        for ch in (t.electrodes, t.pac, t.pdc, t.tdc, t.tac):
+            assert ch.dtype == np.uint16 and ch.max() <= ADC_MAX
+        assert t.meta["reached_target"], t.meta["id"]
+        contact = t.label != LABEL_NO_CONTACT
+        assert contact.sum() > 50, t.meta["id"]
+        if t.meta["procedure"] == "static":
+            # static trials: almost all contact frames are static (descent/retreat excepted)
+            assert (t.label == LABEL_STATIC).sum() > 0.7 * contact.sum(), t.meta["id"]
+            assert t.slip_speed[contact].mean() < 5e-3
+        else:
+            assert (t.label == LABEL_SLIP).sum() > 30, t.meta["id"]
+            assert np.median(t.slip_speed[t.label == LABEL_SLIP]) > 5e-3
+
+
+def test_interrupted_collection_resumes_to_the_same_bytes(dataset, tmp_path):
+    collect(tmp_path, seed=7, config=SMALL, workers=1, progress=False)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    # simulate a kill: one trial never finished, another finished but was not yet recorded
+    lost, unrecorded = manifest["trials"][0], manifest["trials"][1]
+    (tmp_path / lost["file"]).unlink()
+    manifest["trials"] = manifest["trials"][2:]
+    manifest["complete"] = False
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    again = collect(tmp_path, seed=7, config=SMALL, workers=1, progress=False)
+    assert {e["id"] for e in again["trials"]} >= {lost["id"], unrecorded["id"]}
+    assert (tmp_path / "manifest.json").read_bytes() == (dataset / "manifest.json").read_bytes()
+
+
+def test_resume_refuses_another_seed(dataset):
+    from slipguard.dataset import DatasetError
+
+    with pytest.raises(DatasetError, match="seed"):
+        collect(dataset, seed=8, config=SMALL, workers=1, progress=False)
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "slipguard", *args], capture_output=True, text=True, timeout=120
+    )
+
+
+def test_cli_bad_config_key_is_one_line_error(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('objects = ["box"]\nrepetition = 2\n')
+    result = run_cli("collect", "--out", str(tmp_path / "o"), "--config", str(cfg))
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0
+    assert "repetition" in result.stderr
+
+
+def test_cli_help_explains():
+    result = run_cli("collect", "--help")
+    assert result.returncode == 0 and "--quick" in result.stdout and "resumes" in result.stdout
