@@ -1,0 +1,488 @@
+"""Realism check of the simulated BioTac: the same channel statistics on simulated and real trials.
+
+Every statistic is computed per trial on one class of frames and then summarised over trials
+(median, min, max). The frame classes, from the trial's labels (§3.3):
+
+- ``rest``: the leading run of no-contact frames (label -1), at most `REST_WINDOW` frames (the
+  same window the Penn importer takes its baseline from). Tared recordings (``meta["tared"]``,
+  the BioTac-slide set) start in contact and have no rest of their own: no rest statistics.
+- ``contact``: every contact frame (label != -1), slipping or not.
+- ``hold``: contact frames not known to slip (label 0, or -2 = contact with unknown slip state)
+  in runs of at least `HOLD_MIN_RUN` frames: a contact held for 0.1 s, not a momentary dip of
+  the arm's speed in the middle of a slide (the BioTac-slide set has 1-4 frame dips).
+  For the Penn recordings (no kinematics, all contact frames are -2) this is the tap, the two
+  squeezes and the ~0.5 s slide phase (about a quarter of their contact frames): only medians
+  over frames are used on this class, so the squeeze-and-hold dominates.
+- ``slide``: slip frames (label 1). Only labelled recordings have them: the BioTac-slide set
+  among the real ones, so the real sliding statistics come from it alone.
+- ``all``: every frame.
+
+A trial contributes to a statistic only when the class has at least `MIN_FRAMES` frames.
+Statistics that need raw levels skip tared trials; statistics whose value changes when the
+signal is rectified (per-frame std, signed change, range) skip ``meta["rectified"]`` trials
+(the BioTac-slide counts are |x - rest|). Pac RMS about the baseline is the same for a signal
+and its rectified copy, which is why it is given next to the per-frame std.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from slipguard.constants import (
+    FRAME_DT,
+    FRAME_HZ,
+    LABEL_NO_CONTACT,
+    LABEL_SLIP,
+    LABEL_STATIC,
+    LABEL_UNKNOWN,
+    N_ELECTRODES,
+    P_THRESH_COUNTS,
+    PAC_HZ,
+    PAC_PER_FRAME,
+)
+from slipguard.dataset import Trial
+from slipguard.labels import displacement_per_frame
+
+REST_WINDOW = 100  # frames of the leading rest run used for rest statistics (1 s)
+MIN_FRAMES = 20  # frames a class needs in a trial before that trial contributes (0.2 s)
+HOLD_MIN_RUN = 10  # consecutive non-slip contact frames that make a hold (0.1 s)
+
+_E = slice(0, N_ELECTRODES)
+_PAC = slice(N_ELECTRODES, N_ELECTRODES + PAC_PER_FRAME)
+_PDC, _TDC, _TAC = N_ELECTRODES + PAC_PER_FRAME, N_ELECTRODES + PAC_PER_FRAME + 1, -1
+
+
+@dataclass(frozen=True)
+class Frames:
+    """The frames of one class of one trial: raw and tared x_t (eq. 2) and fingertip speed."""
+
+    raw: np.ndarray  # (n, 44) counts
+    tared: np.ndarray  # (n, 44) counts - baseline
+    speed: np.ndarray  # (n,) m/s, NaN without kinematics
+
+
+@dataclass(frozen=True)
+class Stat:
+    """One statistic: its frame class, unit, definition and per-trial function."""
+
+    name: str
+    frames: str
+    unit: str
+    doc: str
+    fn: Callable[[Frames], float]
+    needs_raw: bool = False  # raw levels: undefined for tared recordings
+    sign_sensitive: bool = False  # changes under rectification: undefined for rectified ones
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    """RMS of each row: equal for a signal and its rectified copy."""
+    return np.sqrt(np.mean(x**2, axis=1))
+
+
+def _spread(x: np.ndarray) -> float:
+    return float(np.percentile(x, 99) - np.percentile(x, 1))
+
+
+def _median_of(
+    per_frame: Callable[[np.ndarray], np.ndarray], part: slice | int, tared: bool
+) -> Callable[[Frames], float]:
+    """fn(Frames): median over frames of `per_frame` applied to one part of x_t."""
+    return lambda f: np.median(per_frame((f.tared if tared else f.raw)[:, part]))
+
+
+def _each(fn: Callable, axis: int) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda x: fn(x, axis=axis)
+
+
+def _mean_abs(x: np.ndarray) -> np.ndarray:
+    return np.mean(np.abs(x), axis=1)
+
+
+def _max_abs(x: np.ndarray) -> np.ndarray:
+    return np.max(np.abs(x), axis=1)
+
+
+_FRAME_STD = "median over frames of the std of a frame's 22 Pac samples"
+_FRAME_RMS = "median over frames of the RMS of a frame's 22 tared Pac samples"
+_IDENT = np.asarray
+
+# fmt: off
+STATS: tuple[Stat, ...] = (
+    Stat("pdc_rest_level", "rest", "counts", "median raw Pdc",
+         _median_of(_IDENT, _PDC, False), needs_raw=True),
+    Stat("pdc_rest_std", "rest", "counts", "std of Pdc (sensor noise)",
+         lambda f: np.std(f.raw[:, _PDC])),
+    Stat("electrode_rest_level", "rest", "counts", "median over electrodes of each one's median",
+         lambda f: np.median(np.median(f.raw[:, _E], axis=0)), needs_raw=True),
+    Stat("electrode_rest_min", "rest", "counts", "lowest electrode median",
+         lambda f: np.min(np.median(f.raw[:, _E], axis=0)), needs_raw=True),
+    Stat("electrode_rest_max", "rest", "counts", "highest electrode median",
+         lambda f: np.max(np.median(f.raw[:, _E], axis=0)), needs_raw=True),
+    Stat("electrode_rest_std", "rest", "counts", "median over electrodes of each one's std",
+         lambda f: np.median(np.std(f.raw[:, _E], axis=0))),
+    Stat("pac_rest_level", "rest", "counts", "median raw Pac sample",
+         _median_of(_IDENT, _PAC, False), needs_raw=True),
+    Stat("pac_rest_frame_std", "rest", "counts", _FRAME_STD,
+         _median_of(_each(np.std, 1), _PAC, False), sign_sensitive=True),
+    Stat("pac_rest_rms", "rest", "counts", _FRAME_RMS, _median_of(_rms, _PAC, True)),
+    Stat("tdc_rest_level", "rest", "counts", "median raw Tdc",
+         _median_of(_IDENT, _TDC, False), needs_raw=True),
+    Stat("tdc_rest_std", "rest", "counts", "std of Tdc", lambda f: np.std(f.raw[:, _TDC])),
+    Stat("tac_rest_level", "rest", "counts", "median raw Tac",
+         _median_of(_IDENT, _TAC, False), needs_raw=True),
+    Stat("tac_rest_std", "rest", "counts", "std of Tac", lambda f: np.std(f.raw[:, _TAC])),
+    Stat("pdc_contact_median", "contact", "counts", "median tared Pdc",
+         _median_of(_IDENT, _PDC, True)),
+    Stat("pdc_contact_p95", "contact", "counts", "95th percentile of tared Pdc",
+         lambda f: np.percentile(f.tared[:, _PDC], 95)),
+    Stat("pdc_slide_median", "slide", "counts", "median tared Pdc",
+         _median_of(_IDENT, _PDC, True)),
+    Stat("electrode_hold_mean_change", "hold", "counts",
+         "median over frames of the mean tared electrode (signed)",
+         _median_of(_each(np.mean, 1), _E, True), sign_sensitive=True),
+    Stat("electrode_hold_min_change", "hold", "counts",
+         "median over frames of the lowest tared electrode (pressed ones fall)",
+         _median_of(_each(np.min, 1), _E, True), sign_sensitive=True),
+    Stat("electrode_hold_max_change", "hold", "counts",
+         "median over frames of the highest tared electrode (some side ones rise)",
+         _median_of(_each(np.max, 1), _E, True), sign_sensitive=True),
+    Stat("electrode_hold_mean_abs", "hold", "counts",
+         "median over frames of the mean |tared electrode|", _median_of(_mean_abs, _E, True)),
+    Stat("electrode_hold_max_abs", "hold", "counts",
+         "median over frames of the largest |tared electrode|", _median_of(_max_abs, _E, True)),
+    Stat("electrode_slide_mean_abs", "slide", "counts",
+         "median over frames of the mean |tared electrode|", _median_of(_mean_abs, _E, True)),
+    Stat("electrode_slide_max_abs", "slide", "counts",
+         "median over frames of the largest |tared electrode|", _median_of(_max_abs, _E, True)),
+    Stat("pac_hold_frame_std", "hold", "counts", _FRAME_STD,
+         _median_of(_each(np.std, 1), _PAC, False), sign_sensitive=True),
+    Stat("pac_hold_rms", "hold", "counts", _FRAME_RMS, _median_of(_rms, _PAC, True)),
+    Stat("pac_slide_frame_std", "slide", "counts", _FRAME_STD,
+         _median_of(_each(np.std, 1), _PAC, False), sign_sensitive=True),
+    Stat("pac_slide_rms", "slide", "counts", _FRAME_RMS, _median_of(_rms, _PAC, True)),
+    Stat("tdc_range", "all", "counts", "1st-99th percentile spread of Tdc over the trial",
+         lambda f: _spread(f.raw[:, _TDC]), sign_sensitive=True),
+    Stat("tac_range", "all", "counts", "1st-99th percentile spread of Tac over the trial",
+         lambda f: _spread(f.raw[:, _TAC]), sign_sensitive=True),
+    Stat("tdc_contact_abs", "contact", "counts", "median |tared Tdc|",
+         _median_of(np.abs, _TDC, True)),
+    Stat("tac_contact_abs", "contact", "counts", "median |tared Tac|",
+         _median_of(np.abs, _TAC, True)),
+    Stat("tip_speed_slide", "slide", "m/s", "median fingertip speed (|dp| per frame / dt)",
+         lambda f: np.median(f.speed)),
+)
+# fmt: on
+
+
+def fingertip_speed(trial: Trial) -> np.ndarray:
+    """Fingertip speed per frame (m/s) from tip_position, as §3.3 labels see it; NaN if unknown."""
+    speed = displacement_per_frame(trial.tip_position) / FRAME_DT
+    speed[~np.all(np.isfinite(trial.tip_position), axis=1)] = np.nan
+    return speed
+
+
+def long_runs(mask: np.ndarray, min_len: int) -> np.ndarray:
+    """The True frames of `mask` that lie in runs of at least `min_len` consecutive frames."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    keep = ends - starts >= min_len
+    delta = np.zeros(len(mask) + 1, dtype=np.int64)
+    np.add.at(delta, starts[keep], 1)
+    np.add.at(delta, ends[keep], -1)
+    return np.cumsum(delta[:-1]) > 0
+
+
+def frame_classes(trial: Trial) -> dict[str, np.ndarray]:
+    """Boolean masks of the frame classes of the module docstring, one per class name."""
+    label = trial.label
+    no_contact = label == LABEL_NO_CONTACT
+    leading = int(np.argmin(no_contact)) if not no_contact.all() else len(label)
+    rest = np.zeros(len(label), dtype=bool)
+    if not trial.meta.get("tared", False):
+        rest[: min(leading, REST_WINDOW)] = True
+    return {
+        "rest": rest,
+        "contact": ~no_contact,
+        "hold": long_runs((label == LABEL_STATIC) | (label == LABEL_UNKNOWN), HOLD_MIN_RUN),
+        "slide": label == LABEL_SLIP,
+        "all": np.ones(len(label), dtype=bool),
+    }
+
+
+def trial_stats(trial: Trial) -> dict[str, float]:
+    """Every statistic of `STATS` for one trial (NaN where the trial cannot define it)."""
+    raw, tared, speed = trial.raw(), trial.tared(), fingertip_speed(trial)
+    masks = frame_classes(trial)
+    tared_rec, rectified = trial.meta.get("tared", False), trial.meta.get("rectified", False)
+    out = {}
+    for stat in STATS:
+        mask = masks[stat.frames]
+        skip = (stat.needs_raw and tared_rec) or (stat.sign_sensitive and rectified)
+        if skip or np.count_nonzero(mask) < MIN_FRAMES:
+            out[stat.name] = math.nan
+        else:
+            out[stat.name] = float(stat.fn(Frames(raw[mask], tared[mask], speed[mask])))
+    return out
+
+
+def channel_stats(trials: Sequence[Trial]) -> dict[str, dict[str, float | int | str]]:
+    """Per statistic: median, min and max over the trials that define it, and their count.
+
+    Definitions are in `STATS` and the module docstring; the same code serves sim and real.
+    """
+    per_trial = [trial_stats(t) for t in trials]
+    out: dict[str, dict[str, float | int | str]] = {}
+    for stat in STATS:
+        values = np.array([s[stat.name] for s in per_trial], dtype=np.float64)
+        values = values[np.isfinite(values)]
+        summary = (
+            (np.median(values), values.min(), values.max()) if len(values) else (math.nan,) * 3
+        )
+        out[stat.name] = {
+            "median": float(summary[0]),
+            "min": float(summary[1]),
+            "max": float(summary[2]),
+            "n_trials": len(values),
+            "frames": stat.frames,
+            "unit": stat.unit,
+        }
+    return out
+
+
+# --- the table ------------------------------------------------------------------------------
+
+
+def _fmt(x: float) -> str:
+    return "–" if not math.isfinite(x) else f"{x:.4g}"
+
+
+def _cell(s: dict) -> str:
+    if not s["n_trials"]:
+        return "n/a"
+    return f"{_fmt(s['median'])} [{_fmt(s['min'])}, {_fmt(s['max'])}] ({s['n_trials']})"
+
+
+def verdict(sim: dict, real: dict) -> tuple[str, str]:
+    """(sim/real ratio of medians, whether the sim median lies within the real min..max)."""
+    if not sim["n_trials"] or not real["n_trials"]:
+        return "–", "n/a"
+    ratio = _fmt(sim["median"] / real["median"]) if real["median"] else "–"
+    if sim["median"] < real["min"]:
+        return ratio, "no (low)"
+    if sim["median"] > real["max"]:
+        return ratio, "no (high)"
+    return ratio, "yes"
+
+
+def realism_table(sim_stats: dict, real_stats: dict) -> str:
+    """Markdown table: one row per statistic, sim next to real, ratio and a within-range verdict."""
+    lines = [
+        "| statistic | frames | unit | sim median [min, max] (trials) | "
+        "real median [min, max] (trials) | sim/real | sim within real range |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for stat in STATS:
+        sim, real = sim_stats[stat.name], real_stats[stat.name]
+        ratio, within = verdict(sim, real)
+        lines.append(
+            f"| {stat.name} | {stat.frames} | {stat.unit} | {_cell(sim)} | "
+            f"{_cell(real)} | {ratio} | {within} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def definitions() -> str:
+    """Markdown list of the statistics' definitions (for the report)."""
+    return "".join(f"- `{s.name}` ({s.frames} frames): {s.doc}\n" for s in STATS)
+
+
+# --- plots (Fig. 3 of the paper) ------------------------------------------------------------
+
+_ROWS = ("Pdc", "Pac", "electrodes", "Tdc", "Tac", "speed\n(m/s)", "label")
+_LABEL_TICKS = {
+    LABEL_UNKNOWN: "unknown",
+    LABEL_NO_CONTACT: "none",
+    LABEL_STATIC: "static",
+    LABEL_SLIP: "slip",
+}
+
+
+def _draw_trial(axes: Sequence, trial: Trial, title: str) -> None:
+    """Draw one trial's tared traces into 7 stacked axes (rows of `_ROWS`), slip frames shaded."""
+    tared, n = trial.tared(), trial.n_frames
+    t = np.arange(n) / FRAME_HZ
+    t_pac = np.arange(n * PAC_PER_FRAME) / PAC_HZ
+    slip = trial.label == LABEL_SLIP
+    axes[0].plot(t, tared[:, _PDC], lw=0.8, color="k")
+    axes[0].axhline(P_THRESH_COUNTS, ls="--", lw=0.6, color="tab:red")
+    axes[1].plot(t_pac, tared[:, _PAC].ravel(), lw=0.3, color="tab:blue", rasterized=True)
+    colors = [f"C{i % 10}" for i in range(N_ELECTRODES)]
+    for e in range(N_ELECTRODES):
+        axes[2].plot(t, tared[:, e], lw=0.5, color=colors[e])
+    axes[3].plot(t, tared[:, _TDC], lw=0.8, color="tab:orange")
+    axes[4].plot(t, tared[:, _TAC], lw=0.8, color="tab:brown")
+    speed = fingertip_speed(trial)
+    if np.isfinite(speed).any():
+        axes[5].plot(t, speed, lw=0.8, color="tab:green")
+    else:
+        axes[5].set_yticks([])
+        axes[5].text(
+            0.5, 0.5, "no kinematics", ha="center", va="center", transform=axes[5].transAxes
+        )
+    axes[6].step(t, trial.label, where="post", lw=0.8, color="k")
+    axes[6].set_yticks(list(_LABEL_TICKS), list(_LABEL_TICKS.values()))
+    axes[6].set_ylim(-2.5, 1.5)
+    for ax in axes:
+        ax.fill_between(
+            t,
+            0,
+            1,
+            where=slip,
+            transform=ax.get_xaxis_transform(),
+            color="tab:red",
+            alpha=0.12,
+            lw=0,
+        )
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(title, fontsize=9)
+
+
+def _trial_title(trial: Trial, title: str | None) -> str:
+    base = title or str(trial.meta.get("trial_id", trial.meta.get("source", "trial")))
+    tail = " — counts tared |x - rest| by the dataset" if trial.meta.get("rectified") else ""
+    return base + tail
+
+
+def _label_rows(axes: Sequence) -> None:
+    for ax, name in zip(axes, _ROWS, strict=True):
+        ax.set_ylabel(name if "\n" in name or name == "label" else f"{name}\n(counts)", fontsize=8)
+
+
+def plot_traces(trial: Trial, path: Path | str, title: str | None = None) -> Path:
+    """PNG of one trial's traces like the paper's Fig. 3 (tared counts; shaded = slip)."""
+    fig = Figure(figsize=(10, 12), dpi=100, layout="constrained")
+    axes = fig.subplots(len(_ROWS), 1, sharex=True)
+    _draw_trial(axes, trial, _trial_title(trial, title))
+    _label_rows(axes)
+    return _save(fig, path)
+
+
+def plot_comparison(sim_trial: Trial, real_trial: Trial, path: Path | str) -> Path:
+    """PNG of a simulated and a real trial side by side, each row on one shared y scale."""
+    fig = Figure(figsize=(16, 12), dpi=100, layout="constrained")
+    axes = fig.subplots(len(_ROWS), 2, sharex="col", sharey="row")
+    for col, (kind, trial) in enumerate((("simulated", sim_trial), ("real", real_trial))):
+        name = f"{kind}: {trial.meta.get('trial_id', '')}"
+        _draw_trial(axes[:, col], trial, _trial_title(trial, name))
+    _label_rows(axes[:, 0])
+    rows = zip(_row_values(sim_trial), _row_values(real_trial), strict=True)
+    for row, (sim_y, real_y) in enumerate(rows):
+        lims = _robust_limits(np.concatenate([sim_y, real_y]))
+        if lims is not None:
+            axes[row, 0].set_ylim(*lims)
+    return _save(fig, path)
+
+
+def _row_values(trial: Trial) -> list[np.ndarray]:
+    """The plotted values of each row (for shared robust y limits); the label row is fixed."""
+    tared = trial.tared()
+    return [
+        tared[:, _PDC],
+        tared[:, _PAC].ravel(),
+        tared[:, _E].ravel(),
+        tared[:, _TDC],
+        tared[:, _TAC],
+        fingertip_speed(trial),
+        np.array([]),
+    ]
+
+
+def _robust_limits(values: np.ndarray) -> tuple[float, float] | None:
+    """0.5-99.5 percentile limits with a margin, so saturated impacts do not flatten a row."""
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return None
+    lo, hi = np.percentile(values, [0.5, 99.5])
+    span = hi - lo
+    pad = 0.05 * span if span > 0 else 0.05 * abs(hi) + 1e-6
+    return float(lo - pad), float(hi + pad)
+
+
+def _save(fig: Figure, path: Path | str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png")
+    return path
+
+
+# --- the report -----------------------------------------------------------------------------
+
+
+def _pick(trials: Sequence[Trial]) -> Trial:
+    """The first trial with slip frames, else the first trial (the most telling trace)."""
+    return next((t for t in trials if np.any(t.label == LABEL_SLIP)), trials[0])
+
+
+def _by_source(trials: Sequence[Trial]) -> dict[str, list[Trial]]:
+    groups: dict[str, list[Trial]] = {}
+    for trial in trials:
+        groups.setdefault(str(trial.meta.get("source", "real")), []).append(trial)
+    return groups
+
+
+def _json_safe(obj: object) -> object:
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_report(
+    sim_trials: Sequence[Trial], real_trials: Sequence[Trial], out_dir: Path | str
+) -> Path:
+    """Write realism.md (table, definitions, figure links), realism.json and the PNGs."""
+    if not sim_trials or not real_trials:
+        raise ValueError(
+            f"realism report needs both sets: {len(sim_trials)} simulated, "
+            f"{len(real_trials)} real trials"
+        )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sim_stats, real_stats = channel_stats(sim_trials), channel_stats(real_trials)
+    sources = _by_source(real_trials)
+    sim = _pick(sim_trials)
+    images = [("simulated trial", plot_traces(sim, out / "traces_sim.png"))]
+    for source, trials in sources.items():
+        real = _pick(trials)
+        images.append((f"real trial ({source})", plot_traces(real, out / f"traces_{source}.png")))
+        images.append(
+            (f"simulated vs {source}", plot_comparison(sim, real, out / f"compare_{source}.png"))
+        )
+    by_source = {s: channel_stats(t) for s, t in sources.items()}
+    payload = {"sim": sim_stats, "real": real_stats, "real_by_source": by_source}
+    (out / "realism.json").write_text(json.dumps(_json_safe(payload), indent=1, sort_keys=True))
+    counts = ", ".join(f"{len(t)} {s}" for s, t in sources.items())
+    text = [
+        "# Realism of the simulated BioTac\n",
+        f"{len(sim_trials)} simulated trials against {len(real_trials)} real ones ({counts}). "
+        "Cells: median over trials [min, max] (number of trials defining the statistic); "
+        "'within' asks whether the simulated median lies in the real min..max.\n",
+        realism_table(sim_stats, real_stats),
+        "## Definitions\n",
+        (__doc__ or "").split("\n\n", 1)[1].strip() + "\n",
+        definitions(),
+        "## Figures\n",
+        *(f"### {name}\n\n![{name}]({img.name})\n" for name, img in images),
+    ]
+    path = out / "realism.md"
+    path.write_text("\n".join(text))
+    return path

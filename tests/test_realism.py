@@ -1,0 +1,244 @@
+"""Realism statistics, table, plots and report: a hand-built trial and the real recordings."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slipguard import dataset
+from slipguard.constants import (
+    FRAME_DT,
+    LABEL_NO_CONTACT,
+    LABEL_SLIP,
+    LABEL_STATIC,
+    N_ELECTRODES,
+    PAC_PER_FRAME,
+)
+from slipguard.paths import real_data_dir
+from slipguard.sensor import importers as im
+from slipguard.sensor import realism as rz
+
+REST, HOLD, SLIDE = 120, 90, 90  # frames of the synthetic trial's three phases
+E_REST = 3300.0 + 10.0 * np.arange(N_ELECTRODES)  # electrode rest levels 3300..3480
+
+
+def synthetic_trial(rest: int = REST, hold: int = HOLD, slide: int = SLIDE) -> dataset.Trial:
+    """Rest, static contact, slide; every channel a pattern whose statistics are known exactly."""
+    n = rest + hold + slide
+    phase = np.repeat([0, 1, 2], [rest, hold, slide])
+    odd = np.arange(n) % 2 == 1
+    sign = np.where(odd, 1.0, -1.0)
+    electrodes = np.tile(E_REST, (n, 1))
+    electrodes[phase == 0] += sign[phase == 0, None]  # +-1 noise at rest
+    electrodes[np.ix_(phase == 1, np.arange(10))] -= 40  # pressed electrodes fall
+    electrodes[np.ix_(phase == 1, np.arange(10, 19))] += 19  # the others rise
+    electrodes[np.ix_(phase == 2, np.arange(5))] -= 100
+    alternate = np.where(np.arange(PAC_PER_FRAME) % 2 == 1, 1.0, -1.0)
+    pac_amp = np.choose(phase, [3.0, 5.0, 20.0])
+    pac_mid = np.choose(phase, [2048.0, 2052.0, 2048.0])
+    pac = pac_mid[:, None] + pac_amp[:, None] * alternate
+    pdc = np.choose(phase, [800.0, 850.0, 830.0]) + np.where((phase == 0) & odd, 2.0, 0.0)
+    pdc[rz.REST_WINDOW : rest] = 804  # still no contact, but past the rest window
+    tdc = np.choose(phase, [2000.0, 2010.0, 2010.0])
+    tac = np.choose(phase, [2050.0, 2045.0, 2045.0]) + np.where((phase == 0) & odd, 4.0, 0.0)
+    tip = np.zeros((n, 3))
+    tip[phase == 2, 0] = 0.02 * FRAME_DT * np.arange(1, slide + 1)  # 0.02 m/s along x
+    label = np.choose(phase, [LABEL_NO_CONTACT, LABEL_STATIC, LABEL_SLIP]).astype(np.int8)
+    baseline = np.concatenate([E_REST, np.full(PAC_PER_FRAME, 2048.0), [800.0, 2000.0, 2050.0]])
+    meta = {"format_version": dataset.FORMAT_VERSION, "source": "synthetic", "trial_id": "syn"}
+    return dataset.Trial(
+        meta=meta,
+        electrodes=electrodes.astype(np.uint16),
+        pac=pac.astype(np.uint16),
+        pdc=pdc.astype(np.uint16),
+        tdc=tdc.astype(np.uint16),
+        tac=tac.astype(np.uint16),
+        baseline=baseline,
+        tip_position=tip,
+        label=label,
+    )
+
+
+EXPECTED = {
+    "pdc_rest_level": 801.0,  # 800/802 alternating over the 100-frame rest window (not 804)
+    "pdc_rest_std": 1.0,
+    "electrode_rest_level": 3390.0,  # median of 3300..3480
+    "electrode_rest_min": 3300.0,
+    "electrode_rest_max": 3480.0,
+    "electrode_rest_std": 1.0,
+    "pac_rest_level": 2048.0,
+    "pac_rest_frame_std": 3.0,
+    "pac_rest_rms": 3.0,
+    "tdc_rest_level": 2000.0,
+    "tdc_rest_std": 0.0,
+    "tac_rest_level": 2052.0,
+    "tac_rest_std": 2.0,
+    "pdc_contact_median": 40.0,  # 90 frames at +50, 90 at +30
+    "pdc_contact_p95": 50.0,
+    "pdc_slide_median": 30.0,
+    "electrode_hold_mean_change": (-40 * 10 + 19 * 9) / 19,
+    "electrode_hold_min_change": -40.0,
+    "electrode_hold_max_change": 19.0,
+    "electrode_hold_mean_abs": (40 * 10 + 19 * 9) / 19,
+    "electrode_hold_max_abs": 40.0,
+    "electrode_slide_mean_abs": 100 * 5 / 19,
+    "electrode_slide_max_abs": 100.0,
+    "pac_hold_frame_std": 5.0,
+    "pac_hold_rms": math.sqrt((9**2 + 1**2) / 2),  # 2057/2047 about the 2048 baseline
+    "pac_slide_frame_std": 20.0,
+    "pac_slide_rms": 20.0,
+    "tdc_range": 10.0,
+    "tac_range": 9.0,  # 2045..2054
+    "tdc_contact_abs": 10.0,
+    "tac_contact_abs": 5.0,
+    "tip_speed_slide": 0.02,
+}
+
+
+@pytest.fixture(scope="module")
+def real() -> list[dataset.Trial]:
+    root = real_data_dir()
+    if not root.is_dir():
+        pytest.fail(f"real BioTac recordings not found at {root}: set $SLIPGUARD_REAL_DATA")
+    return im.import_real(root)
+
+
+def test_expected_covers_every_statistic() -> None:
+    assert set(EXPECTED) == {s.name for s in rz.STATS}
+
+
+def test_stats_of_the_synthetic_trial() -> None:
+    stats = rz.trial_stats(synthetic_trial())
+    for name, value in EXPECTED.items():
+        assert stats[name] == pytest.approx(value, rel=1e-9, abs=1e-9), name
+
+
+def test_frame_classes() -> None:
+    masks = rz.frame_classes(synthetic_trial())
+    assert masks["rest"].sum() == 100 and masks["rest"][:100].all()  # 1 s, as the baseline
+    assert masks["contact"].sum() == HOLD + SLIDE
+    assert masks["hold"].sum() == HOLD and masks["slide"].sum() == SLIDE
+    short = rz.frame_classes(synthetic_trial(rest=30))
+    assert short["rest"].sum() == 30  # the leading rest run only
+
+
+def test_tared_rectified_and_short_classes_are_undefined() -> None:
+    trial = synthetic_trial(slide=rz.MIN_FRAMES - 1)
+    trial.meta.update(tared=True, rectified=True)
+    stats = rz.trial_stats(trial)
+    by_name = {s.name: s for s in rz.STATS}
+    for name, value in stats.items():
+        stat = by_name[name]
+        undefined = stat.frames in ("rest", "slide") or stat.sign_sensitive
+        assert math.isnan(value) == undefined, name
+    assert stats["electrode_hold_mean_abs"] == pytest.approx(EXPECTED["electrode_hold_mean_abs"])
+
+
+def test_channel_stats_summarise_over_trials() -> None:
+    trials = [synthetic_trial(), synthetic_trial(), synthetic_trial()]
+    trials[1].pdc[:] += 10  # levels shift, tared values (baseline fixed) follow
+    trials[2].pdc[:] += 40
+    trials[2].meta["tared"] = True  # no rest statistics from this one
+    stats = rz.channel_stats(trials)
+    assert stats["pdc_rest_level"] == pytest.approx(
+        {
+            "median": 806.0,
+            "min": 801.0,
+            "max": 811.0,
+            "n_trials": 2,
+            "frames": "rest",
+            "unit": "counts",
+        }
+    )
+    assert stats["pdc_contact_median"]["median"] == pytest.approx(50.0)
+    assert stats["pdc_contact_median"]["n_trials"] == 3
+    empty = rz.channel_stats([])
+    assert all(s["n_trials"] == 0 and math.isnan(s["median"]) for s in empty.values())
+
+
+def _table_rows(table: str) -> dict[str, list[str]]:
+    rows = [line.strip("|").split("|") for line in table.strip().splitlines()[2:]]
+    return {cells[0].strip(): [c.strip() for c in cells] for cells in rows}
+
+
+def test_table_has_every_statistic_and_verdicts() -> None:
+    sim = rz.channel_stats([synthetic_trial()])
+    low, high = synthetic_trial(), synthetic_trial()
+    low.pdc[:] -= 5
+    high.pdc[:] += 5
+    table = rz.realism_table(sim, rz.channel_stats([low, high]))
+    rows = _table_rows(table)
+    assert list(rows) == [s.name for s in rz.STATS]
+    assert all(len(cells) == 7 for cells in rows.values())
+    assert rows["pdc_rest_level"][6] == "yes"  # 801 within 796..806
+    assert rows["pdc_rest_level"][5] == "1"
+    assert rows["pac_slide_rms"][6] == "yes"
+    shifted = rz.channel_stats([high])
+    assert _table_rows(rz.realism_table(sim, shifted))["pdc_rest_level"][6] == "no (low)"
+    assert _table_rows(rz.realism_table(shifted, sim))["pdc_rest_level"][6] == "no (high)"
+    assert _table_rows(rz.realism_table(sim, rz.channel_stats([])))["pdc_rest_std"][6] == "n/a"
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    assert data[-8:-4] == b"IEND"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_plots_are_valid_pngs(real: list[dataset.Trial], tmp_path: Path) -> None:
+    penn = next(t for t in real if t.meta["source"] == "penn-haptics")
+    slide = next(t for t in real if t.meta["source"] == "biotac-slide")
+    w, h = _png_size(rz.plot_traces(synthetic_trial(), tmp_path / "syn.png", "synthetic"))
+    assert w >= 800 and h >= 800
+    assert _png_size(rz.plot_traces(penn, tmp_path / "penn.png")) == (w, h)
+    assert _png_size(rz.plot_traces(slide, tmp_path / "slide.png")) == (w, h)
+    cw, ch = _png_size(rz.plot_comparison(synthetic_trial(), penn, tmp_path / "cmp.png"))
+    assert cw > w and ch == h
+
+
+def test_write_report(real: list[dataset.Trial], tmp_path: Path) -> None:
+    subset = [real[0], real[1], real[-1]]  # two Penn fingers and one slide sample
+    path = rz.write_report([synthetic_trial()], subset, tmp_path / "out")
+    text = path.read_text()
+    assert path.name == "realism.md"
+    for stat in rz.STATS:
+        assert f"| {stat.name} |" in text and f"`{stat.name}`" in text
+    images = re.findall(r"!\[[^]]*\]\(([^)]+)\)", text)
+    assert len(images) == 5  # sim traces, and per source: traces + comparison
+    for name in images:
+        _png_size(path.parent / name)
+    payload = json.loads((path.parent / "realism.json").read_text())
+    assert set(payload["sim"]) == set(payload["real"]) == set(EXPECTED)
+    assert set(payload["real_by_source"]) == {"penn-haptics", "biotac-slide"}
+    with pytest.raises(ValueError, match="0 simulated"):
+        rz.write_report([], subset, tmp_path / "none")
+
+
+def test_real_statistics_agree_with_the_readme(real: list[dataset.Trial]) -> None:
+    """The definitions reproduce the README's observed ranges on the real recordings."""
+    stats = rz.channel_stats(real)
+    assert stats["pac_rest_frame_std"]["n_trials"] == 60  # rest: Penn only
+    assert 2.0 <= stats["pac_rest_frame_std"]["median"] <= 3.0  # "~2-3 counts at rest"
+    assert stats["pdc_rest_level"]["min"] >= 776 and stats["pdc_rest_level"]["max"] <= 870
+    assert 2030 <= stats["pac_rest_level"]["median"] <= 2055
+    assert stats["pac_slide_rms"]["n_trials"] == 30  # slide: the labelled slide set only
+    assert stats["pac_slide_frame_std"]["n_trials"] == 0  # rectified counts: undefined
+    assert 100 <= stats["pdc_contact_p95"]["max"] <= 400  # "+100..+335 during squeezes"
+    assert 0.01 <= stats["tip_speed_slide"]["median"] <= 0.03  # "~0.02-0.03 m/s"
+
+
+def test_hold_needs_a_run_of_frames() -> None:
+    mask = np.array([1, 1, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1], dtype=bool)
+    np.testing.assert_array_equal(rz.long_runs(mask, 3), [0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1])
+    assert not rz.long_runs(mask, 5).any()
+    trial = synthetic_trial()
+    trial.label[REST + HOLD + 40 : REST + HOLD + 43] = LABEL_STATIC  # a 3-frame speed dip
+    masks = rz.frame_classes(trial)
+    assert masks["hold"].sum() == HOLD and masks["contact"].sum() == HOLD + SLIDE
