@@ -50,7 +50,6 @@ from slipguard.split import held_out_repetitions
 
 APPROACH_GAP_M = 0.004  # start this far above the surface: a short, untouched descent
 MAX_TRIAL_S = 8.0  # hard cap on a trial's length
-NOMINAL_PITCH_DEG = 30.0  # tip pointing forward and 30 degrees down, pad toward the object
 
 
 @dataclass(frozen=True)
@@ -92,16 +91,15 @@ def trial_seed(seed: int, spec: TrialSpec) -> int:
     return int(np.random.SeedSequence(words).generate_state(1)[0])
 
 
-def rotation_quat(pitch_deg: float, roll_x_deg: float, roll_y_deg: float) -> np.ndarray:
-    """Nominal tip orientation (x forward, pitched down) with the two random rotations (Fig. 5a).
-
-    Returns a quaternion (x, y, z, w) of the sensor frame in the world.
-    """
+def start_orientation(roll_x_deg: float, roll_y_deg: float) -> np.ndarray:
+    """The nominal table pose of the tip (pad down) turned by the two random rotations of
+    Fig. 5a about the world x and y axes; a quaternion (x, y, z, w)."""
     from scipy.spatial.transform import Rotation
 
-    nominal = Rotation.from_euler("y", pitch_deg, degrees=True)
-    random = Rotation.from_euler("xy", [roll_x_deg, roll_y_deg], degrees=True)
-    return (random * nominal).as_quat()
+    from slipguard.arm.scene import table_orientation
+
+    turn = Rotation.from_euler("xy", [roll_x_deg, roll_y_deg], degrees=True)
+    return (turn * Rotation.from_quat(table_orientation())).as_quat()
 
 
 def run_trial(spec: TrialSpec, seed: int, config: CollectConfig) -> Trial:
@@ -124,8 +122,7 @@ def run_trial(spec: TrialSpec, seed: int, config: CollectConfig) -> Trial:
     sensor = BioTacModel(seed=seed, noise_seed=tseed)
     rows, tips, slip_speed, normal_force = [], [], [], []
     with World(spec.object, scene="table", fixed_object=True, seed=tseed) as world:
-        orientation = rotation_quat(NOMINAL_PITCH_DEG, *rolls)
-        world.reset_tip(_start_position(world, offset), orientation)
+        world.reset_tip(_start_position(world, offset), start_orientation(*rolls))
         velocity = np.zeros(3)
         for seq in range(int(MAX_TRIAL_S * FRAME_HZ)):
             arm, contact = world.step(velocity, seq=seq)

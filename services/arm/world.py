@@ -1,0 +1,381 @@
+"""The simulated rig: PA-10 + BioTac, one object, a table or a wall; one pybullet world each.
+
+One 10 ms frame = 22 physics steps of 1/2200 s (DESIGN §5). The task-space velocity command
+is integrated into a target fingertip pose, plain IK turns it into joint targets, and strong
+position-controlled motors follow the targets interpolated over the substeps (with velocity
+feed-forward). After every physics step the fingertip contact is read back in the sensor
+frame: the ground truth the BioTac model turns into a frame. Skin friction is applied by
+`contact.SkinFriction` (pybullet's own is indeterminate for this rig, see contact.py).
+
+Every pybullet call names this world's client, so several worlds coexist in one process. The
+simulation is deterministic; the seeded Generator is used only for optional placement jitter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pybullet as p
+
+from slipguard.arm import scene as sc
+from slipguard.arm.contact import STATIC, Kinematics, Patch, SkinFriction, patches, reduce_patches
+from slipguard.arm.frame import FrameRecorder, arm_state
+from slipguard.arm.geometry import quat_from_rotvec, quat_multiply
+from slipguard.arm.ik import IkSolver, load_arm
+from slipguard.arm.objects import TABLE, TIP_FRICTION, WALL, ObjectSpec, get_spec, material
+from slipguard.arm.pa10 import N_JOINTS, TIP_LINK
+from slipguard.constants import FRAME_DT, PHYSICS_DT, SUBSTEPS, TIP_STIFFNESS_N_PER_M
+from slipguard.messages import ArmState, ContactState
+
+GRAVITY = 9.81
+SOLVER_ITERATIONS = 30
+MOTOR_FORCE_NM = 3000.0  # far above any gravity/contact torque: the arm is position-stiff
+MOTOR_POSITION_GAIN = 0.3  # pybullet motor: joint velocity = kp * error / dt + target velocity
+TIP_DAMPING = 5e-4 * TIP_STIFFNESS_N_PER_M  # N s/m: ~0.5 ms contact time constant
+SETTLE_STEPS = 110  # physics steps (50 ms) of one settling pass
+PIN_PASSES = 3  # depth corrections toward the requested pinning force
+_JOINTS = list(range(N_JOINTS))
+
+
+class WorldError(ValueError):
+    """Bad use of a World: unknown scene, malformed command or pose, closed world."""
+
+
+def _vec3(value: Sequence[float], name: str) -> np.ndarray:
+    v = np.asarray(value, dtype=float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise WorldError(f"{name} must be 3 finite numbers, got {value!r}")
+    return v
+
+
+def _quat(value: Sequence[float], name: str) -> np.ndarray:
+    q = np.asarray(value, dtype=float)
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
+        raise WorldError(f"{name} must be a quaternion (x, y, z, w), got {value!r}")
+    return q / np.linalg.norm(q)
+
+
+def _series(k1: float, k2: float) -> float:
+    """Stiffness of two springs in series (pybullet combines contact stiffness so)."""
+    return 1.0 / (1.0 / k1 + 1.0 / k2)
+
+
+class World:
+    """One pybullet DIRECT world: the arm, the scene and one object (DESIGN §5).
+
+    scene "table" (§3.2): the object rests on the table, fixed to it (default) or free.
+    scene "plane" (§3.6): a free object against a vertical wall; `pin()` starts it pinned
+    by the fingertip (until then nothing holds it).
+    """
+
+    def __init__(
+        self,
+        object_name: str,
+        scene: str = "table",
+        fixed_object: bool | None = None,
+        seed: int = 0,
+        placement_jitter_m: float = 0.0,
+    ) -> None:
+        if scene not in sc.SCENES:
+            raise WorldError(f"unknown scene {scene!r}; known: {', '.join(sc.SCENES)}")
+        fixed = scene == "table" if fixed_object is None else bool(fixed_object)
+        if scene == "plane" and fixed:
+            raise WorldError("the plane scene needs a free object (fixed_object=False)")
+        self.spec: ObjectSpec = get_spec(object_name)
+        self.scene, self.fixed_object, self.seed = scene, fixed, seed
+        self.rng = np.random.default_rng(seed)
+        self._client = p.connect(p.DIRECT)
+        self._ik = IkSolver(sc.BASE_POSITION)
+        self._build()
+        surfaces = {self.object_id: self.spec, self.table_id: TABLE}
+        if self.wall_id is not None:
+            surfaces[self.wall_id] = WALL
+        self._mu = {b: s.friction * TIP_FRICTION for b, s in surfaces.items()}
+        self._materials = {b: material(s) for b, s in surfaces.items()}
+        self._skin = SkinFriction()
+        self._touched: list[Patch] = []  # contact after the last step; its friction acts next
+        self._q_target = sc.IK_SEEDS[scene].copy()
+        self.reset_object(jitter_m=placement_jitter_m)
+        self.reset_tip(*self.approach_pose())
+        if not fixed and scene == "table":
+            self.run_physics(SETTLE_STEPS)  # let the free object settle onto the table
+
+    def _build(self) -> None:
+        c = self._client
+        p.setTimeStep(PHYSICS_DT, physicsClientId=c)
+        p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            numSolverIterations=SOLVER_ITERATIONS,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        self.arm_id = load_arm(c, sc.BASE_POSITION)
+        for link in range(-1, TIP_LINK):
+            sc.set_group(c, self.arm_id, link, sc.GROUP_ARM)
+        sc.set_group(c, self.arm_id, TIP_LINK, sc.GROUP_TIP)
+        # No pybullet friction on the tip: it is indeterminate here; SkinFriction applies it.
+        p.changeDynamics(
+            self.arm_id,
+            TIP_LINK,
+            lateralFriction=0.0,
+            spinningFriction=0.0,
+            rollingFriction=0.0,
+            restitution=0.0,
+            contactStiffness=TIP_STIFFNESS_N_PER_M,
+            contactDamping=TIP_DAMPING,
+            physicsClientId=c,
+        )
+        self.table_id = sc.add_table(c)
+        self.wall_id = sc.add_wall(c) if self.scene == "plane" else None
+        self.object_id = sc.add_object(c, self.spec, self.scene, self.fixed_object)
+
+    # --- lifetime ----------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect both pybullet clients (idempotent)."""
+        if self._client >= 0:
+            p.disconnect(physicsClientId=self._client)
+            self._client = -1
+            self._ik.close()
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def client(self) -> int:
+        """The pybullet physics client id of this world (pass it as physicsClientId)."""
+        return self._live()
+
+    def _live(self) -> int:
+        if self._client < 0:
+            raise WorldError("world is closed")
+        return self._client
+
+    # --- poses -------------------------------------------------------------------------
+    def tip_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sensor-frame origin (m) and quaternion (x, y, z, w) in the world, as simulated."""
+        s = p.getLinkState(
+            self.arm_id, TIP_LINK, computeForwardKinematics=True, physicsClientId=self._live()
+        )
+        return np.array(s[4]), np.array(s[5])
+
+    def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Object centre (m) and orientation quaternion in the world."""
+        pos, orn = p.getBasePositionAndOrientation(self.object_id, physicsClientId=self._live())
+        return np.array(pos), np.array(orn)
+
+    @property
+    def target_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The commanded fingertip pose the arm is tracking."""
+        return self._target_pos.copy(), self._target_quat.copy()
+
+    @property
+    def joint_targets(self) -> np.ndarray:
+        """Joint angles (rad) the motors reach at the end of the current frame."""
+        return self._q_target.copy()
+
+    def surface_point_below(self, x: float, y: float) -> np.ndarray:
+        """The object's surface point hit by a vertical ray down through (x, y) (world, m).
+
+        Only the object is tested (not the arm above it); WorldError when the ray misses.
+        """
+        hit = p.rayTestBatch(
+            [[x, y, 2.0]],
+            [[x, y, -0.5]],
+            collisionFilterMask=sc.GROUP_OBJECT,
+            physicsClientId=self._live(),
+        )[0]
+        if hit[0] != self.object_id:
+            raise WorldError(f"no object surface below ({x:.3f}, {y:.3f})")
+        return np.array(hit[3])
+
+    def object_xy(self) -> np.ndarray:
+        """The object centre's (x, y) in the world (m)."""
+        return self.object_pose()[0][:2]
+
+    def top_height(self, x: float, y: float) -> float:
+        """Height (m) of the object's surface under (x, y); WorldError off the object."""
+        return float(self.surface_point_below(x, y)[2])
+
+    def object_top(self) -> np.ndarray:
+        """The object's surface point straight above its centre (its top on the table)."""
+        centre, _ = self.object_pose()
+        return self.surface_point_below(centre[0], centre[1])
+
+    def approach_pose(
+        self, clearance: float = sc.APPROACH_CLEARANCE_M
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Object-specific nominal start pose, the pad `clearance` m off the object
+        (scene.approach_pose: above it on the table, beside it at the wall)."""
+        return sc.approach_pose(self.spec, self.scene, self.object_pose()[0], clearance)
+
+    # --- teleports ---------------------------------------------------------------------
+    def reset_object(self, jitter_m: float = 0.0) -> None:
+        """Put the object back at its scene pose at rest; `jitter_m` shifts it in x and y by
+        up to that much (uniform, from the world's seeded Generator)."""
+        c = self._live()
+        pos = sc.object_home(self.spec, self.scene)
+        if jitter_m > 0.0:
+            pos[:2] += self.rng.uniform(-jitter_m, jitter_m, 2)
+        orn = sc.object_orientation(self.spec, self.scene)
+        p.resetBasePositionAndOrientation(
+            self.object_id, pos.tolist(), orn.tolist(), physicsClientId=c
+        )
+        p.resetBaseVelocity(self.object_id, [0.0] * 3, [0.0] * 3, physicsClientId=c)
+        self._skin.reset()
+        self._touched = []
+
+    def reset_tip(self, position: Sequence[float], orientation_quat: Sequence[float]) -> None:
+        """Teleport the arm so the sensor frame is at the pose (IK from the scene's seed
+        posture), joints at rest; the pose becomes the tracked target."""
+        c = self._live()
+        pos, quat = _vec3(position, "position"), _quat(orientation_quat, "orientation")
+        q = self._ik.solve(pos, quat, sc.IK_SEEDS[self.scene])
+        for j in _JOINTS:
+            p.resetJointState(self.arm_id, j, float(q[j]), 0.0, physicsClientId=c)
+        self._q_target, self._target_pos, self._target_quat = q, pos, quat
+        self._hold(q)
+        self._skin.reset()
+        self._touched = []
+
+    def pin(self, normal_force: float, height: float = sc.PIN_HEIGHT) -> float:
+        """Plane scene: start a trial with the object pinned against the wall (§3.6).
+
+        The object is put against the wall with its centre at `height`, the pad pressed onto
+        it, and both settled without gravity (so nothing slips during setup) while the tip's
+        depth is corrected toward `normal_force` (N). Gravity is back on when it returns the
+        normal force reached.
+        """
+        c = self._live()
+        if self.scene != "plane":
+            raise WorldError("pin() needs the plane scene")
+        if not (np.isfinite(normal_force) and normal_force > 0.0):
+            raise WorldError(f"normal_force must be a positive number of N, got {normal_force!r}")
+        k_tip = _series(TIP_STIFFNESS_N_PER_M, self.spec.stiffness_n_per_m)
+        k_wall = _series(WALL.stiffness_n_per_m, self.spec.stiffness_n_per_m)
+        self.reset_object()
+        pos, orn = self.object_pose()
+        pos[0] += normal_force / k_wall
+        pos[2] = height
+        p.resetBasePositionAndOrientation(
+            self.object_id, pos.tolist(), orn.tolist(), physicsClientId=c
+        )
+        self.reset_tip(*self.approach_pose(clearance=-normal_force / k_tip))
+        for _ in range(PIN_PASSES):
+            self.run_physics(SETTLE_STEPS, gravity=False)
+            error = normal_force - self.normal_force()
+            self._target_pos = self._target_pos + np.array([error / k_tip, 0.0, 0.0])
+            self._q_target = self._ik.solve(self._target_pos, self._target_quat, self._q_target)
+        self.run_physics(SETTLE_STEPS, gravity=False)
+        p.resetBaseVelocity(self.object_id, [0.0] * 3, [0.0] * 3, physicsClientId=c)
+        return self.normal_force()
+
+    def normal_force(self) -> float:
+        """Total normal force (N) on the fingertip after the last physics step."""
+        return float(sum(c.normal_force for c in self._touched))
+
+    # --- motion ------------------------------------------------------------------------
+    def step(
+        self,
+        linear_velocity: Sequence[float],
+        angular_velocity: Sequence[float] = (0.0, 0.0, 0.0),
+        seq: int = 0,
+    ) -> tuple[ArmState, ContactState]:
+        """Advance one 10 ms frame under a world-frame twist command (m/s, rad/s)."""
+        self._live()
+        if not isinstance(seq, int) or isinstance(seq, bool) or seq < 0:
+            raise WorldError(f"seq must be a non-negative int, got {seq!r}")
+        v = _vec3(linear_velocity, "linear_velocity")
+        w = _vec3(angular_velocity, "angular_velocity")
+        self._target_pos = self._target_pos + v * FRAME_DT
+        quat = quat_multiply(quat_from_rotvec(w * FRAME_DT), self._target_quat)
+        self._target_quat = quat / np.linalg.norm(quat)
+        q0 = self._q_target
+        q1 = self._ik.solve(self._target_pos, self._target_quat, q0)
+        qd = (q1 - q0) / FRAME_DT
+        rec = FrameRecorder(SUBSTEPS)
+        for k in range(SUBSTEPS):
+            self._hold(q0 + (k + 1) / SUBSTEPS * (q1 - q0), qd)
+            tip, joints = self._substep()
+            rec.add(k, reduce_patches(self._touched, tip), self._touched, joints[1])
+        self._q_target = q1
+        obj = self.object_pose()[0]
+        arm = arm_state(seq, joints[0], tip.position, self._tip_quat, tip.velocity, obj)
+        return arm, rec.contact_state(seq, self._materials)
+
+    def run_physics(self, n_steps: int, gravity: bool = True) -> None:
+        """Step the physics `n_steps` times holding the joint targets (setup, not a frame)."""
+        c = self._live()
+        if not gravity:
+            p.setGravity(0.0, 0.0, 0.0, physicsClientId=c)
+        self._hold(self._q_target)
+        for _ in range(n_steps):
+            self._substep()
+        p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
+
+    def _hold(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+        """Drive the joints to `q` (velocity feed-forward `qd`) from the next step on."""
+        p.setJointMotorControlArray(
+            self.arm_id,
+            _JOINTS,
+            p.POSITION_CONTROL,
+            targetPositions=q.tolist(),
+            targetVelocities=[0.0] * N_JOINTS if qd is None else qd.tolist(),
+            forces=[MOTOR_FORCE_NM] * N_JOINTS,
+            positionGains=[MOTOR_POSITION_GAIN] * N_JOINTS,
+            velocityGains=[1.0] * N_JOINTS,
+            physicsClientId=self._client,
+        )
+
+    # --- one physics step and its read-back --------------------------------------------
+    def _substep(self) -> tuple[Kinematics, tuple[np.ndarray, np.ndarray]]:
+        """Apply the pending skin friction, step once, read the tip, contacts and joints."""
+        c = self._client
+        for patch in self._touched:
+            p.applyExternalForce(
+                self.arm_id,
+                TIP_LINK,
+                patch.friction.tolist(),
+                patch.point.tolist(),
+                p.WORLD_FRAME,
+                physicsClientId=c,
+            )
+            if patch.body == self.object_id and not self.fixed_object:
+                p.applyExternalForce(
+                    self.object_id,
+                    -1,
+                    (-patch.friction).tolist(),
+                    patch.point.tolist(),
+                    p.WORLD_FRAME,
+                    physicsClientId=c,
+                )
+        p.stepSimulation(physicsClientId=c)
+        s = p.getLinkState(
+            self.arm_id,
+            TIP_LINK,
+            computeLinkVelocity=1,
+            computeForwardKinematics=1,
+            physicsClientId=c,
+        )
+        rot = np.array(p.getMatrixFromQuaternion(s[5], physicsClientId=c)).reshape(3, 3)
+        tip = Kinematics(np.array(s[4]), rot, np.array(s[6]), np.array(s[7]))
+        self._tip_quat = np.array(s[5])
+        points = p.getContactPoints(bodyA=self.arm_id, linkIndexA=TIP_LINK, physicsClientId=c)
+        self._touched = patches(points)
+        self._skin.update(self._touched, tip, self._body_motion, self._mu.__getitem__)
+        states = p.getJointStates(self.arm_id, _JOINTS, physicsClientId=c)
+        joints = np.array([st[0] for st in states]), np.array([st[1] for st in states])
+        return tip, joints
+
+    def _body_motion(self, body: int) -> Kinematics:
+        """Pose and twist of a touched body (static bodies: the world frame, at rest)."""
+        if body != self.object_id or self.fixed_object:
+            return STATIC
+        c = self._client
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        v, omega = p.getBaseVelocity(body, physicsClientId=c)
+        rot = np.array(p.getMatrixFromQuaternion(orn, physicsClientId=c)).reshape(3, 3)
+        return Kinematics(np.array(pos), rot, np.array(v), np.array(omega))
