@@ -1,0 +1,124 @@
+"""Every gain and time constant of the simulated BioTac, named once with its source.
+
+Sources: SynTouch BioTac manual figures quoted in DESIGN §6 ("manual"); Hertz/Cattaneo-Mindlin
+contact mechanics (DESIGN §6); the real recordings in ../shared/data/real ("Penn" = the Penn
+haptics HDF5 files, "slide" = the biotac-slide CSVs; numbers measured with numpy, see the
+sensor report). "Tuned" marks a value chosen so that simulated statistics match those ranges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from slipguard.constants import SKIN_E_EFFECTIVE_PA, TIP_RADIUS_M
+
+# Mean no-contact electrode levels of the two Penn sensors (cork_pdc100_1cm_01, frames 0-500,
+# average of finger_0 and finger_1), E1..E19. Each simulated sensor scatters around these.
+PENN_ELECTRODE_REST = (
+    3220.0, 3668.0, 3670.0, 3554.0, 3655.0, 3476.0, 3308.0, 3419.0, 3412.0, 3502.0,
+    3130.0, 3642.0, 3666.0, 3518.0, 3644.0, 3518.0, 3618.0, 3673.0, 3596.0,
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class BioTacParams:
+    """Parameters of the BioTac signal model (DESIGN §6); defaults reproduce the real ranges."""
+
+    # --- contact mechanics -----------------------------------------------------------------
+    tip_radius_m: float = TIP_RADIUS_M  # Hertz R (DESIGN §5)
+    skin_e_eff_pa: float = SKIN_E_EFFECTIVE_PA  # Hertz E* (Narang et al. FEM, DESIGN §6)
+    force_eps_n: float = 1e-4  # below this normal force the skin is not in contact (numerical)
+
+    # --- Pdc: fluid pressure (manual: 0.0365 kPa/bit, saturates near 2 N) -------------------
+    # P = F / A_eff while the fluid carries the load: 170 counts/N * 36.5 Pa = 6.2 kPa/N, i.e.
+    # A_eff ~ 160 mm^2 of fluid-backed skin; tanh saturation as the skin reaches the core.
+    # Gives the paper's targets 20/50/80 counts at 0.12/0.30/0.49 N and +290 at 2 N (Penn
+    # squeezes: +100..+335).
+    pdc_gain_counts_per_n: float = 170.0
+    pdc_sat_counts: float = 450.0  # tanh ceiling of tared Pdc (tuned: Penn max ~ +470)
+    pdc_gain_spread: float = 0.08  # relative std of the gain between sensors (tuned)
+    fluid_tau_s: float = 0.030  # first-order fluid lag, "tens of ms" (DESIGN §6)
+    pdc_rest_range: tuple[float, float] = (776.0, 864.0)  # Penn rest levels, per sensor
+    pdc_noise_counts: float = 0.3  # Penn rest std 0.0-0.6 counts (before rounding)
+
+    # --- Pac: AC-coupled dynamic pressure (manual: 0.37 Pa/bit, band ~10-1040 Hz) -----------
+    pac_per_pdc: float = 36.5 / 0.37  # Pac counts per Pdc count of pressure (manual gains)
+    # Pac falls while Pdc rises: Penn squeeze ramps give Pac offset ~ -1.2 s * dPdc/dt, the
+    # high-pass of a ramp with this gain and sign (model: -98.6 * 15.9 ms = -1.57 s).
+    pac_sign: float = -1.0
+    pac_band_hz: tuple[float, float] = (10.0, 1040.0)  # manual, first-order edges
+    pac_centre_range: tuple[float, float] = (2028.0, 2058.0)  # Penn rest means, per sensor
+    pac_white_counts: float = 1.0  # Penn PSD floor above 300 Hz ~ 1e-3 counts^2/Hz
+    pac_coloured_counts: float = 4.0  # Penn rest: 10-150 Hz band, long-window std ~5 (tuned)
+    pac_coloured_hz: float = 100.0  # 2nd-order low-pass of that rest vibration (Penn PSD)
+    pac_noise_spread: float = 0.12  # relative std of noise levels between sensors (tuned)
+
+    # Skin/fluid resonance that rings after impacts and carries rubbing noise (tuned so that
+    # the energy sits in the 30-200 Hz band the spectral detector of paper §2.4 watches).
+    skin_res_hz: float = 110.0
+    skin_res_q: float = 1.2
+    impact_gain_counts_per_n: float = 3000.0  # per N of normal-force change in one substep
+    slip_onset_gain: float = 4000.0  # counts per (m/s of slip-speed increase * N of Fn)
+
+    # Texture vibration while sliding, f = speed / wavelength (DESIGN §6)
+    texture_gain_counts: float = 9.0  # amplitude at 1 N, 20 mm/s, roughness 1 (tuned)
+    texture_force_exp: float = 0.7  # amplitude ~ Fn^0.7: contact area and load (tuned)
+    texture_speed_ref: float = 0.02  # m/s (slide recordings move at ~0.02 m/s)
+    texture_speed_exp: float = 0.5  # texture and rubbing amplitude ~ speed^0.5 (tuned)
+    texture_h2: float = 0.35  # second-harmonic share (non-sinusoidal ridges)
+    texture_phase_jitter: float = 0.15  # rad per sample random walk (irregular texture)
+    texture_speed_onset: float = 1e-3  # m/s: texture and rubbing ramp in over this speed
+
+    # Rubbing and stick-slip while sliding (broadband into the skin resonance)
+    rub_gain_counts: float = 8.0  # white excitation at 1 N, 20 mm/s, roughness 1 (tuned)
+    rub_smooth_floor: float = 0.25  # a glass-smooth surface still rubs (rubber friction)
+    stickslip_gain_counts: float = 120.0  # per N of mu*Fn per release event (tuned)
+    stickslip_length_m: float = 2e-3  # mean sliding distance between stick-slip events
+
+    # Incipient slip (Cattaneo-Mindlin annulus) micro-vibration before gross slip
+    micro_gain_counts: float = 14.0  # white excitation at annulus 1, 1 N (tuned)
+    micro_creep: float = 0.25  # share present without tangential-load change (annulus creep)
+    micro_rate_ref_n_per_s: float = 2.0  # frame-mean dFt/dt at which the rate term equals 1
+    micro_rate_cap: float = 2.5  # the rate term saturates (the annulus cannot slip faster)
+
+    # Motor/gearbox vibration transmitted through the arm (paper §4.1: breaks spectral slip)
+    motor_gain_counts: float = 9.0  # fundamental amplitude at full speed (tuned)
+    motor_speed_ref: float = 0.1  # rad/s, joint-speed norm at which amplitude is 63 %
+    motor_f0_hz: float = 60.0  # fundamental at the lowest speed
+    motor_hz_per_rad_s: float = 300.0  # fundamental rises with joint speed ...
+    motor_f_max_hz: float = 110.0  # ... up to here; harmonics reach ~330 Hz
+    motor_harmonics: tuple[float, ...] = (1.0, 0.55, 0.3)
+
+    # --- electrodes: E = 4095 / (1 + Z / 10 kOhm) (manual) ---------------------------------
+    electrode_rest: tuple[float, ...] = PENN_ELECTRODE_REST
+    electrode_rest_spread: float = 25.0  # counts, std between sensors (Penn finger_0 vs _1)
+    electrode_gap_m: float = 2.0e-3  # skin-to-core fluid layer (7 mm skin, ~5 mm electrodes)
+    electrode_kernel_m: float = 3.0e-3  # spread of skin compression through skin and fluid
+    compress_gain: float = 1.5  # gap closure per metre of Hertz indentation a^2/R (tuned)
+    shear_stiffness_n_per_m: float = 2000.0  # skin over fluid, ~2 N/mm (as the arm's skin
+    # friction model, slipguard.arm.contact; Hertz-Mindlin 8 G* a ~ 4e3 N/m for skin alone)
+    shear_travel_m: float = 0.6e-3  # the skin's slide over the fluid saturates (tuned)
+    dipole_gain: float = 3.5  # leading-side closure / trailing-side opening per shift (tuned:
+    # Penn slides move electrodes by -214..+157 at ~0.7 N, README up to 300-500)
+    dipole_kernel_m: float = 4.5e-3
+    balloon_m_per_count: float = 0.8e-6  # skin bulge per Pdc count (Penn holds: lateral +40)
+    balloon_spread: tuple[float, float] = (0.3, 1.6)  # per-electrode bulge factor range
+    electrode_noise_counts: float = 0.4  # Penn rest std 0.1-0.9
+
+    # --- temperature: heated fluid losing heat into the object ------------------------------
+    tdc_rest_mean: float = 1935.0  # Penn rest levels 1862-2098; README "~1930-1940"
+    tdc_rest_spread: float = 20.0
+    tdc_counts_per_k: float = 40.0  # thermistor scale (assumed; sets the drop per kelvin)
+    fluid_over_ambient_k: float = 8.0  # heater set point above ambient (assumed)
+    heater_tau_s: float = 10.0  # recovery after release (Penn: ~7 counts in ~10 s)
+    contact_cool_per_s: float = 1.0 / 90.0  # fluid cooling rate at 1 N, per share (tuned:
+    # Penn contacts on cork and metal both lose 5-15 counts in 10 s)
+    thermal_knee_effusivity: float = 150.0  # skin resistance as an effusivity (tuned, ditto)
+    surface_tau_s: float = 25.0  # object surface warm-up at e = knee, x sqrt(e / knee) (tuned)
+    surface_release_tau_s: float = 0.5  # a released surface patch is forgotten
+    tac_gain: float = 25.0  # Tac counts per high-passed Tdc count (Penn onsets +30..+65)
+    tac_tau_s: float = 2.0  # Tac AC coupling
+    tac_centre_range: tuple[float, float] = (2030.0, 2058.0)  # Penn rest means
+    tac_noise_counts: float = 1.0
+    ambient_walk_k: float = 2e-4  # per-frame random walk of ambient (Tdc toggles, Tac wander)
+    tdc_noise_counts: float = 0.3

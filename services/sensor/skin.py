@@ -1,0 +1,96 @@
+"""Skin mechanics of the BioTac: Hertz footprint, friction use, and electrode impedances.
+
+Relations (DESIGN §6):
+- Hertz: contact radius a = (3 F R / 4 E*)^(1/3), indentation delta = a^2 / R.
+- Coulomb friction use r = |Ft| / (mu Fn); Cattaneo-Mindlin stick radius c = a (1 - r)^(1/3),
+  so the slipping annulus covers 1 - (c/a)^2 = 1 - (1 - r)^(2/3) of the contact area.
+- Shear: the core moves against the skin held by friction, so the loaded region shifts toward
+  the leading side by |Ft| / k_shear (stick), capped at mu Fn / k_shear (slip), saturating at
+  the skin's travel over the fluid.
+- Electrode impedance grows as the skin closes the fluid gap over it: Z = Z0 g0 / (g0 - d)
+  (a thinner conducting layer), and the reading is E = 4095 / (1 + Z / 10 kOhm) (manual).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slipguard.constants import ADC_MAX, ELECTRODE_NORMALS, ELECTRODE_POSITIONS_MM
+from slipguard.sensor.params import BioTacParams
+
+ELECTRODE_POSITIONS_M = ELECTRODE_POSITIONS_MM * 1e-3
+_INWARD = -ELECTRODE_NORMALS  # a contact normal (into the skin) aligned with these loads
+_ONES3 = np.ones(3)
+_GAP_CLOSE_MAX = 0.97  # the skin cannot pass through the electrode: d < 0.97 g0
+_TINY = 1e-12
+
+
+def hertz_radius(fn: np.ndarray, p: BioTacParams) -> np.ndarray:
+    """Hertz contact radius a (m) of the tip on a flat, per normal force (N) >= 0."""
+    return np.cbrt(fn * (3.0 * p.tip_radius_m / (4.0 * p.skin_e_eff_pa)))
+
+
+def friction_use(ft_mag: float, fn: float, mu: float) -> float:
+    """Coulomb friction use r = |Ft| / (mu Fn) in [0, 1]; 1 where shear meets no capacity."""
+    cap = mu * fn
+    if cap > 0.0:
+        return min(ft_mag / cap, 1.0)
+    return 1.0 if ft_mag > 0.0 else 0.0
+
+
+def slip_annulus_fraction(r: float) -> float:
+    """Share of the contact area slipping under Cattaneo-Mindlin partial slip: 1 - (c/a)^2."""
+    return 1.0 - (1.0 - min(max(r, 0.0), 1.0)) ** (2.0 / 3.0)
+
+
+def shear_shift(ft: np.ndarray, fn: np.ndarray, mu: float, p: BioTacParams) -> np.ndarray:
+    """Shift (m) of the loaded skin region toward the leading side (opposite Ft), (K, 3).
+
+    ft is the tangential force of the object on the skin (ContactState: tangential part).
+    """
+    mag = np.sqrt((ft * ft) @ _ONES3)
+    travel = p.shear_travel_m
+    stretch = np.minimum(mag, fn * mu) * (1.0 / (p.shear_stiffness_n_per_m * travel))
+    return ft * (np.tanh(stretch) * -travel / np.maximum(mag, _TINY))[:, None]
+
+
+def gap_closure(
+    point: np.ndarray,
+    normal: np.ndarray,
+    a: np.ndarray,
+    shift: np.ndarray,
+    p_fluid: np.ndarray,
+    balloon: np.ndarray,
+    p: BioTacParams,
+) -> np.ndarray:
+    """Closure d (m) of the fluid gap over each electrode; row i is electrode i at its sample.
+
+    Three parts: the Hertz indentation a^2/R spread through skin and fluid (Gaussian in the
+    distance from the electrode to the shifted contact centre, times the alignment of the
+    electrode normal with the contact normal); a shear dipole (leading side closes, trailing
+    side opens); and the skin ballooning outward with fluid pressure (negative closure).
+    """
+    a2 = a * a
+    align = np.maximum((_INWARD * normal) @ _ONES3, 0.0)  # unit normals: align <= 1
+    rel = ELECTRODE_POSITIONS_M - point
+    off = rel - shift
+    spread = (off * off) @ _ONES3 / (a2 + p.electrode_kernel_m**2)
+    press = np.exp(spread * -0.5) * a2 * (p.compress_gain / p.tip_radius_m)
+    lead = (rel * shift) @ _ONES3  # > 0 on the leading side
+    dip = np.exp((rel * rel) @ _ONES3 * (-0.5 / p.dipole_kernel_m**2))
+    dip *= lead * (p.dipole_gain / p.dipole_kernel_m)
+    press += dip
+    press *= align
+    return press - p_fluid * balloon * p.balloon_m_per_count
+
+
+def electrode_counts(z_rest: np.ndarray, closure: np.ndarray, p: BioTacParams) -> np.ndarray:
+    """E = 4095 / (1 + Z/10k) with Z = Z0 g0 / (g0 - d); z_rest = Z0 / 10 kOhm (manual)."""
+    g0 = p.electrode_gap_m
+    d = np.minimum(closure, _GAP_CLOSE_MAX * g0)
+    return ADC_MAX / (1.0 + z_rest * g0 / (g0 - d))
+
+
+def rest_impedance(levels: np.ndarray) -> np.ndarray:
+    """Z0 / 10 kOhm of electrodes reading `levels` counts at rest: Z = (4095/E - 1) 10 kOhm."""
+    return ADC_MAX / np.asarray(levels, dtype=float) - 1.0
