@@ -106,3 +106,20 @@ def test_cli_bad_config_key_is_one_line_error(tmp_path):
 def test_cli_help_explains():
     result = run_cli("collect", "--help")
     assert result.returncode == 0 and "--quick" in result.stdout and "resumes" in result.stdout
+
+
+def test_realism_report_on_simulated_and_real(dataset, tmp_path):
+    result = run_cli("realism", "--dataset", str(dataset), "--out", str(tmp_path / "r"))
+    assert result.returncode == 0, result.stderr
+    text = (tmp_path / "r" / "realism.md").read_text()
+    assert "pac_rest_frame_std" in text and "| sim" in text.replace("sim median", "| sim")
+    for png in ("traces_sim.png", "compare_penn-haptics.png", "compare_biotac-slide.png"):
+        assert (tmp_path / "r" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_import_real_writes_a_loadable_dataset(tmp_path):
+    result = run_cli("import-real", "--out", str(tmp_path / "real"))
+    assert result.returncode == 0, result.stderr
+    trials = load_dataset(tmp_path / "real")
+    sources = {t.meta["source"] for t in trials}
+    assert sources == {"penn-haptics", "biotac-slide"} and len(trials) == 90

@@ -66,7 +66,7 @@ def _bio_path(root: Path, material: int, sample: int) -> Path:
 def test_penn_one_trial_per_group_and_finger(penn: dict[str, list[dataset.Trial]]) -> None:
     for name, trials in penn.items():
         assert len(trials) == 2 * PENN_GROUPS_PER_FILE
-        ids = {t.meta["trial_id"] for t in trials}
+        ids = {t.meta["id"] for t in trials}
         assert len(ids) == len(trials)
         assert {t.meta["finger"] for t in trials} == set(im.PENN_FINGERS)
         assert {t.meta["object"] for t in trials} == {name.removesuffix(".h5")}
@@ -168,7 +168,7 @@ def test_slide_counts_match_a_csv_module_parse(root: Path, slide: list) -> None:
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     header, body = rows[0], np.array([r[: len(rows[0])] for r in rows[1:]], dtype=float)
-    trial = next(t for t in slide if t.meta["trial_id"] == "slide/mat2_7")
+    trial = next(t for t in slide if t.meta["id"] == "slide/mat2_7")
     col = {name: i for i, name in enumerate(header)}
     np.testing.assert_array_equal(trial.pdc, body[:, col["pdc"]])
     np.testing.assert_array_equal(trial.tac, body[:, col["tac"]])

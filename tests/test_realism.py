@@ -51,7 +51,7 @@ def synthetic_trial(rest: int = REST, hold: int = HOLD, slide: int = SLIDE) -> d
     tip[phase == 2, 0] = 0.02 * FRAME_DT * np.arange(1, slide + 1)  # 0.02 m/s along x
     label = np.choose(phase, [LABEL_NO_CONTACT, LABEL_STATIC, LABEL_SLIP]).astype(np.int8)
     baseline = np.concatenate([E_REST, np.full(PAC_PER_FRAME, 2048.0), [800.0, 2000.0, 2050.0]])
-    meta = {"format_version": dataset.FORMAT_VERSION, "source": "synthetic", "trial_id": "syn"}
+    meta = {"format_version": dataset.FORMAT_VERSION, "source": "synthetic", "id": "syn"}
     return dataset.Trial(
         meta=meta,
         electrodes=electrodes.astype(np.uint16),

@@ -169,7 +169,7 @@ def _penn_trial(
     label = np.where(tared_pdc < P_THRESH_COUNTS, LABEL_NO_CONTACT, LABEL_UNKNOWN).astype(np.int8)
     parsed = _PENN_GROUP.match(group)
     meta = _base_meta("penn-haptics", file, tared=False) | {
-        "trial_id": f"penn/{group}/{finger}",
+        "id": f"penn/{group}/{finger}",
         "group": group,
         "finger": finger,
         "object": parsed["object"] if parsed else Path(file).stem,
@@ -301,7 +301,7 @@ def import_slide_sample(bio_csv: Path | str) -> dataset.Trial:
     material = parsed["material"] if parsed else bio_path.name.split("_")[0]
     parts = bio_path.parts[-3:]
     meta = _base_meta("biotac-slide", "/".join(parts), tared=True) | {
-        "trial_id": f"slide/{bio_path.name.removesuffix('_bio.csv')}",
+        "id": f"slide/{bio_path.name.removesuffix('_bio.csv')}",
         "object": material,
         "material": material,
         "sample": int(parsed["sample"]) if parsed else None,

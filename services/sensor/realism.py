@@ -356,7 +356,7 @@ def _draw_trial(axes: Sequence, trial: Trial, title: str) -> None:
 
 
 def _trial_title(trial: Trial, title: str | None) -> str:
-    base = title or str(trial.meta.get("trial_id", trial.meta.get("source", "trial")))
+    base = title or str(trial.meta.get("id", trial.meta.get("source", "trial")))
     tail = " — counts tared |x - rest| by the dataset" if trial.meta.get("rectified") else ""
     return base + tail
 
@@ -380,7 +380,7 @@ def plot_comparison(sim_trial: Trial, real_trial: Trial, path: Path | str) -> Pa
     fig = Figure(figsize=(16, 12), dpi=100, layout="constrained")
     axes = fig.subplots(len(_ROWS), 2, sharex="col", sharey="row")
     for col, (kind, trial) in enumerate((("simulated", sim_trial), ("real", real_trial))):
-        name = f"{kind}: {trial.meta.get('trial_id', '')}"
+        name = f"{kind}: {trial.meta.get('id', '')}"
         _draw_trial(axes[:, col], trial, _trial_title(trial, name))
     _label_rows(axes[:, 0])
     rows = zip(_row_values(sim_trial), _row_values(real_trial), strict=True)
