@@ -14,7 +14,7 @@ from typing import Annotated, Any, TypeVar
 import msgspec
 from msgspec import Meta
 
-from slipguard.constants import ADC_MAX, N_ELECTRODES, PAC_PER_FRAME, SUBSTEPS
+from slipguard.constants import ADC_MAX, FEATURE_SIZE, N_ELECTRODES, PAC_PER_FRAME, SUBSTEPS
 
 SCHEMA_VERSION = 1
 
@@ -116,6 +116,30 @@ class VelocityCommand(_Message, frozen=True, kw_only=True):
     linear: Vec3  # m/s
     angular: Vec3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad/s
     mode: str = "track"  # which law produced it: survey, stabilize, hold, safe, ...
+
+
+class SensorBaseline(_Message, frozen=True, kw_only=True):
+    """The sensor's rest baseline (mean raw counts with no contact, x_t order of eq. 2).
+
+    Frames stay raw counts on the wire (as the ROS message); consumers tare with this.
+    """
+
+    stamp_ns: Seq
+    sensor_id: str = "biotac0"
+    values: Annotated[list[float], Meta(min_length=FEATURE_SIZE, max_length=FEATURE_SIZE)]
+    frames: Annotated[int, Meta(ge=1)]  # how many rest frames were averaged
+
+
+class SlipPrediction(_Message, frozen=True, kw_only=True):
+    """One model's answer for one frame: will the contact slip tau_f frames from now (eq. 1)?"""
+
+    seq: Seq
+    stamp_ns: Seq  # the frame's stamp, so the prediction traces back to its frame
+    model: str
+    horizon_frames: Annotated[int, Meta(ge=0)]
+    probability: Annotated[float, Meta(ge=0.0, le=1.0)]
+    slip: bool
+    latency_ns: Annotated[int, Meta(ge=0)] = 0  # frame received -> prediction published
 
 
 M = TypeVar("M", bound=_Message)
