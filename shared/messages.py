@@ -12,6 +12,7 @@ import math
 from typing import Annotated, Any, TypeVar
 
 import msgspec
+import numpy as np
 from msgspec import Meta
 
 from slipguard.constants import ADC_MAX, FEATURE_SIZE, N_ELECTRODES, PAC_PER_FRAME, SUBSTEPS
@@ -62,6 +63,10 @@ class BioTacFrame(_Message, frozen=True, kw_only=True):
     pdc: Count
     tdc: Count
     tac: Count
+
+    def vector(self) -> np.ndarray:
+        """x_t of eq. (2) in raw counts: [E(19), Pac(22), Pdc, Tdc, Tac] as float64 (44,)."""
+        return np.array([*self.electrodes, *self.pac, self.pdc, self.tdc, self.tac], float)
 
 
 class Material(_Message, frozen=True, kw_only=True):

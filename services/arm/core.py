@@ -1,0 +1,75 @@
+"""The arm service's core: the pybullet stand-in driven by velocity commands, with scenarios.
+
+Fixed-plane trial (§3.6): the finger rests away from everything for the sensor's baseline,
+then the object is pinned against the wall; from then on every command steps one frame. The
+scenario reports the object's drop (ground truth, simulation only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from slipguard.arm.world import World
+from slipguard.messages import ArmState, ContactState, VelocityCommand
+from slipguard.sensor.core import REST_FRAMES
+
+DROP_M = 0.02  # the object counts as dropped once it has fallen this far from its pinned spot
+
+
+@dataclass(frozen=True)
+class PlaneScenario:
+    """One fixed-plane trial's set-up: object, pinning force (x its hold force), seed."""
+
+    object: str
+    pin_factor: float = 3.0  # pinned with this many times m g / (2 mu)
+    rest_frames: int = REST_FRAMES
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.pin_factor <= 0 or self.rest_frames < 1:
+            raise ValueError(f"pin_factor must be > 0 and rest_frames >= 1: {self}")
+
+
+class PlaneArmCore:
+    """Steps the world one frame per command; pins the object after the rest frames."""
+
+    def __init__(self, scenario: PlaneScenario) -> None:
+        self.scenario = scenario
+        self.world = World(scenario.object, scene="plane", seed=scenario.seed)
+        self.world.reset_tip(*self.world.approach_pose(clearance=0.03))
+        self.seq = 0
+        self.pin_position: np.ndarray | None = None
+        self.pinned_force = 0.0
+
+    def close(self) -> None:
+        self.world.close()
+
+    def start(self) -> tuple[ArmState, ContactState]:
+        """Frame 0, before any command."""
+        return self._step(np.zeros(3))
+
+    def on_command(self, cmd: VelocityCommand) -> tuple[ArmState, ContactState]:
+        """The next frame under `cmd` (its seq is the frame it answers)."""
+        return self._step(np.asarray(cmd.linear, float), np.asarray(cmd.angular, float))
+
+    def _step(self, v: np.ndarray, w: np.ndarray | None = None) -> tuple[ArmState, ContactState]:
+        if self.seq == self.scenario.rest_frames:
+            hold = self.world.spec.hold_force_n
+            self.pinned_force = self.world.pin(self.scenario.pin_factor * hold)
+            self.pin_position = self.world.object_pose()[0]
+            v = np.zeros(3)
+        if self.seq < self.scenario.rest_frames:
+            v = np.zeros(3)  # the rest phase ignores commands
+        state = self.world.step(v, np.zeros(3) if w is None else w, seq=self.seq)
+        self.seq += 1
+        return state
+
+    @property
+    def dropped(self) -> bool:
+        """Has the pinned object fallen (or been pushed) away from where it was pinned?"""
+        if self.pin_position is None:
+            return False
+        moved = self.pin_position - self.world.object_pose()[0]
+        return bool(moved[2] > DROP_M or np.linalg.norm(moved) > 2 * DROP_M)

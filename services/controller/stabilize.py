@@ -1,0 +1,166 @@
+"""Grip stabilization by slip prediction: eq. (11), the ramped delta(t) of §4.6, the trial
+rules of §3.6, limits, and a watchdog. A pure core: messages and `now_ns` in, commands out.
+
+v(t+1) = delta N(t) while slip is predicted at the configured horizon, else 0, where N(t) is
+the Wettels contact normal (toward the object) in the world frame. The controller becomes
+active on contact (tared Pdc over a threshold); once slip was first predicted it ends the trial
+after `no_slip_end_s` without slip or `trial_max_s` in all. A stale prediction stream or a lost
+predictor puts it in the stated safe mode (hold still) until fresh predictions return.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from slipguard.constants import (
+    FRAME_DT,
+    NO_SLIP_END_S,
+    P_THRESH_COUNTS,
+    TRIAL_MAX_S,
+    X_ELECTRODES,
+    X_PDC,
+)
+from slipguard.controller.normal import contact_normal
+from slipguard.controller.procedures import quat_to_matrix
+from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction
+from slipguard.messages import VelocityCommand as Cmd
+
+MODES = ("waiting", "exit", "stabilize", "done", "safe")
+
+
+@dataclass(frozen=True)
+class StabilizerConfig:
+    """Parameters of the stabilization law and its safety limits."""
+
+    model: str = ""  # the prediction stream to follow ("" = any model)
+    delta: float = 0.02  # m/s along N while slip is predicted (eq. 11)
+    ramp: float = 0.0  # m/s per s: delta(t) = delta + ramp * time since slip began (§4.6)
+    delta_max: float = 0.06  # m/s, cap of the ramped delta
+    contact_pdc: float = P_THRESH_COUNTS  # tared Pdc that counts as contact (activation)
+    max_pdc: float = 400.0  # tared Pdc above which it never presses further (no crushing)
+    max_speed: float = 0.1  # m/s, any command is clipped to this
+    no_slip_end_s: float = NO_SLIP_END_S
+    trial_max_s: float = TRIAL_MAX_S
+    stale_ms: float = 40.0  # no prediction for this long -> safe mode
+
+    def __post_init__(self) -> None:
+        if self.delta <= 0 or self.ramp < 0 or self.delta_max < self.delta:
+            raise ValueError(f"need 0 < delta <= delta_max and ramp >= 0: {self}")
+        if self.max_speed <= 0 or self.stale_ms <= 0:
+            raise ValueError(f"max_speed and stale_ms must be positive: {self}")
+
+
+class Stabilizer:
+    """Eq. (11) with the §3.6 trial rules. `exit_velocity` (world, m/s) is the disturbance of
+    the fixed-plane trial: applied after contact until slip is first predicted."""
+
+    def __init__(self, config: StabilizerConfig, exit_velocity: np.ndarray | None = None):
+        self.config = config
+        self.exit_velocity = np.zeros(3) if exit_velocity is None else np.asarray(exit_velocity)
+        self.mode = "waiting"
+        self.baseline: np.ndarray | None = None
+        self._x: np.ndarray | None = None
+        self._rotation = np.eye(3)
+        self._normal: np.ndarray | None = None  # world frame, toward the object
+        self._active_since: int | None = None  # seq at which stabilization began
+        self._last_slip: int | None = None  # seq of the last slip prediction
+        self._slip_since: int | None = None  # seq the current slip run began
+        self._last_prediction_ns: int | None = None
+        self._predictor_alive = True
+        self._resume_mode = "waiting"
+        self._last_seq = 0
+
+    # --- inputs -----------------------------------------------------------------------------
+    def on_baseline(self, baseline: SensorBaseline) -> None:
+        self.baseline = np.asarray(baseline.values, float)
+
+    def on_arm(self, state: ArmState) -> None:
+        self._rotation = quat_to_matrix(np.asarray(state.tip_orientation, float))
+
+    def on_frame(self, frame: BioTacFrame) -> None:
+        self._x = frame.vector()
+        if self.baseline is not None:
+            n = contact_normal(self._x[X_ELECTRODES], self.baseline[X_ELECTRODES])
+            if n is not None:
+                self._normal = self._rotation @ n
+
+    def on_predictor_alive(self, alive: bool) -> None:
+        self._predictor_alive = alive
+
+    # --- outputs ----------------------------------------------------------------------------
+    def on_prediction(self, pred: SlipPrediction, now_ns: int) -> Cmd | None:
+        """The command for the frame after `pred.seq`, or None if the stream is not ours."""
+        if self.config.model and pred.model != self.config.model:
+            return None
+        self._last_prediction_ns, self._last_seq = now_ns, pred.seq
+        if self.mode == "safe" and self._predictor_alive:
+            self.mode = self._resume_mode
+        if self.mode == "safe":
+            return self._command(pred, np.zeros(3))
+        return self._command(pred, self._law(pred))
+
+    def on_tick(self, now_ns: int) -> Cmd | None:
+        """Watchdog: a safe-mode command when predictions are stale or the predictor is gone."""
+        if self.mode in ("safe", "done"):
+            return None
+        last = self._last_prediction_ns
+        stale = last is not None and now_ns - last > self.config.stale_ms * 1e6
+        if stale or not self._predictor_alive:
+            return self._enter_safe(now_ns)
+        return None
+
+    # --- the law ----------------------------------------------------------------------------
+    def _pdc(self) -> float:
+        if self._x is None or self.baseline is None:
+            return 0.0
+        return float(self._x[X_PDC] - self.baseline[X_PDC])
+
+    def _law(self, pred: SlipPrediction) -> np.ndarray:
+        c, seq = self.config, pred.seq
+        in_contact = self._pdc() > c.contact_pdc
+        if self.mode == "waiting":
+            if not in_contact:
+                return np.zeros(3)
+            self.mode = "exit"
+        if self.mode == "exit":
+            if not pred.slip:
+                return self.exit_velocity.copy()
+            self.mode, self._active_since = "stabilize", seq
+        if self.mode == "done":
+            return np.zeros(3)
+        return self._stabilize(pred.slip, seq)
+
+    def _stabilize(self, slip: bool, seq: int) -> np.ndarray:
+        c = self.config
+        if slip:
+            self._last_slip = seq
+            self._slip_since = seq if self._slip_since is None else self._slip_since
+        else:
+            self._slip_since = None
+        quiet_s = (seq - (self._last_slip if self._last_slip is not None else seq)) * FRAME_DT
+        active_s = (seq - self._active_since) * FRAME_DT
+        if quiet_s >= c.no_slip_end_s or active_s >= c.trial_max_s:
+            self.mode = "done"
+            return np.zeros(3)
+        if not slip or self._normal is None or self._pdc() >= c.max_pdc:
+            return np.zeros(3)
+        slip_s = (seq - self._slip_since) * FRAME_DT
+        delta = min(c.delta + c.ramp * slip_s, c.delta_max)
+        return delta * self._normal
+
+    def _command(self, pred: SlipPrediction, v: np.ndarray) -> Cmd:
+        speed = np.linalg.norm(v)
+        if speed > self.config.max_speed:
+            v = v * (self.config.max_speed / speed)
+        if self._normal is not None and self._pdc() >= self.config.max_pdc:
+            v = v - max(0.0, float(v @ self._normal)) * self._normal  # never press harder
+        return Cmd(seq=pred.seq, stamp_ns=pred.stamp_ns, linear=[float(a) for a in v],
+                   mode=self.mode)  # fmt: skip
+
+    def _enter_safe(self, now_ns: int) -> Cmd:
+        if self.mode != "safe":
+            self._resume_mode = self.mode
+        self.mode = "safe"
+        return Cmd(seq=self._last_seq, stamp_ns=now_ns, linear=[0.0, 0.0, 0.0], mode="safe")

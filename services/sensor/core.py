@@ -1,0 +1,41 @@
+"""The sensor service's pure core: simulated contact in, BioTac frames and the baseline out.
+
+The rest baseline (§3.2) is the mean of the first `rest_frames` frames, which the scenarios
+record with the finger away from everything; it is published once as a SensorBaseline.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slipguard.messages import BioTacFrame, ContactState, SensorBaseline
+from slipguard.sensor.biotac import BioTacModel
+
+REST_FRAMES = 20
+
+
+class SimSensorCore:
+    """ContactState -> BioTacFrame (+ the SensorBaseline once the rest frames are in)."""
+
+    def __init__(self, model: BioTacModel, rest_frames: int = REST_FRAMES) -> None:
+        if rest_frames < 1:
+            raise ValueError(f"rest_frames must be >= 1, got {rest_frames}")
+        self.model = model
+        self.rest_frames = rest_frames
+        self.baseline: SensorBaseline | None = None
+        self._rest: list[np.ndarray] = []
+
+    def on_contact(self, contact: ContactState) -> list[BioTacFrame | SensorBaseline]:
+        frame = self.model.frame(contact)
+        out: list[BioTacFrame | SensorBaseline] = [frame]
+        if self.baseline is None:
+            self._rest.append(frame.vector())
+            if len(self._rest) == self.rest_frames:
+                self.baseline = SensorBaseline(
+                    stamp_ns=frame.stamp_ns,
+                    sensor_id=frame.sensor_id,
+                    values=np.mean(self._rest, axis=0).tolist(),
+                    frames=self.rest_frames,
+                )
+                out.append(self.baseline)
+        return out

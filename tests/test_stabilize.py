@@ -1,0 +1,126 @@
+"""The stabilization core: eq. (11), ramped delta (§4.6), §3.6 trial rules, limits, watchdog."""
+
+import numpy as np
+import pytest
+
+from slipguard.constants import X_PDC
+from slipguard.controller.normal import contact_normal
+from slipguard.controller.stabilize import Stabilizer, StabilizerConfig
+from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction
+
+BASE = np.array([3300.0] * 19 + [2040.0] * 22 + [800.0, 1940.0, 2040.0])
+IDENTITY = [0.0, 0.0, 0.0, 1.0]
+
+
+def frame(seq, pdc=60.0, pressed=(16, 17)):
+    x = BASE.copy()
+    x[X_PDC] += pdc
+    for e in pressed:
+        x[e] -= 40.0  # pad electrodes 17, 18 (0-based 16, 17) pressed
+    return BioTacFrame(seq=seq, stamp_ns=seq * 10_000_000, electrodes=x[:19].astype(int).tolist(),
+                       pac=x[19:41].astype(int).tolist(), pdc=int(x[41]), tdc=int(x[42]),
+                       tac=int(x[43]))  # fmt: skip
+
+
+def pred(seq, slip, model="m"):
+    return SlipPrediction(seq=seq, stamp_ns=seq * 10_000_000, model=model, horizon_frames=10,
+                          probability=0.9 if slip else 0.1, slip=slip)  # fmt: skip
+
+
+def arm(seq, quat=IDENTITY):
+    return ArmState(seq=seq, stamp_ns=0, joints=[0.0] * 7, tip_position=[0.0] * 3,
+                    tip_orientation=quat, tip_velocity=[0.0] * 3)  # fmt: skip
+
+
+def make(**kw):
+    exit_v = kw.pop("exit_velocity", np.array([-0.05, 0.0, 0.0]))
+    ctl = Stabilizer(StabilizerConfig(model="m", **kw), exit_velocity=exit_v)
+    ctl.on_baseline(SensorBaseline(stamp_ns=0, values=BASE.tolist(), frames=20))
+    ctl.on_arm(arm(0))
+    return ctl
+
+
+def run(ctl, slips, pdc=60.0, t0=0):
+    cmds = []
+    for i, s in enumerate(slips):
+        seq = t0 + i
+        ctl.on_frame(frame(seq, pdc))
+        cmds.append(ctl.on_prediction(pred(seq, s), now_ns=seq * 10_000_000))
+    return cmds
+
+
+def test_waits_for_contact_then_exits_until_slip_then_eq11():
+    ctl = make(delta=0.02)
+    ctl.on_frame(frame(0, pdc=2.0))
+    assert ctl.on_prediction(pred(0, True), 0).linear == [0.0, 0.0, 0.0]
+    assert ctl.mode == "waiting"
+    cmds = run(ctl, [False, False, True, True, False], t0=1)
+    assert [c.mode for c in cmds] == ["exit", "exit", "stabilize", "stabilize", "stabilize"]
+    np.testing.assert_allclose(cmds[0].linear, [-0.05, 0.0, 0.0])
+    normal = contact_normal(frame(0).vector()[:19], BASE[:19])
+    np.testing.assert_allclose(cmds[2].linear, 0.02 * normal)  # delta N(t) while slip
+    assert cmds[4].linear == [0.0, 0.0, 0.0]  # no slip -> 0
+
+
+def test_normal_is_rotated_into_the_world():
+    ctl = make(delta=0.02)
+    turn = [np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]  # 90 deg about x
+    ctl.on_arm(arm(0, turn))
+    (cmd,) = run(ctl, [True])
+    n = contact_normal(frame(0).vector()[:19], BASE[:19])
+    np.testing.assert_allclose(cmd.linear, 0.02 * np.array([n[0], -n[2], n[1]]), atol=1e-12)
+
+
+def test_ramped_delta_grows_with_slip_duration_and_resets():
+    ctl = make(delta=0.01, ramp=0.2, delta_max=0.05)
+    cmds = run(ctl, [True] * 12 + [False] + [True])
+    speeds = [np.linalg.norm(c.linear) for c in cmds[:12]]
+    assert all(b > a for a, b in zip(speeds, speeds[1:], strict=False))
+    assert speeds[11] == pytest.approx(0.01 + 0.2 * 0.11)
+    assert np.linalg.norm(cmds[12].linear) == 0.0
+    assert np.linalg.norm(cmds[13].linear) == pytest.approx(0.01)
+
+
+def test_ramp_is_capped():
+    ctl = make(delta=0.01, ramp=5.0, delta_max=0.05)
+    speeds = [np.linalg.norm(c.linear) for c in run(ctl, [True] * 30)]
+    assert max(speeds) == pytest.approx(0.05)
+
+
+def test_trial_ends_after_two_quiet_seconds_or_ten_in_all():
+    ctl = make()
+    cmds = run(ctl, [True] + [False] * 250)
+    modes = [c.mode for c in cmds]
+    assert "done" in modes and modes.index("done") == 200  # 2 s = 200 frames after the slip
+    ctl = make()
+    cmds = run(ctl, [True] * 1100)
+    assert [c.mode for c in cmds].index("done") == 1000
+
+
+def test_never_presses_past_the_pressure_limit():
+    ctl = make(max_pdc=100.0)
+    cmds = run(ctl, [True, True], pdc=150.0)
+    n = contact_normal(frame(0).vector()[:19], BASE[:19])
+    assert all(np.dot(c.linear, n) <= 1e-12 for c in cmds)
+
+
+def test_watchdog_safe_mode_on_stale_predictions_and_lost_predictor():
+    ctl = make()
+    run(ctl, [True, True])
+    assert ctl.on_tick(now_ns=10_000_000 + 30_000_000) is None  # 30 ms: still fresh
+    safe = ctl.on_tick(now_ns=10_000_000 + 45_000_000)
+    assert safe.mode == "safe" and safe.linear == [0.0, 0.0, 0.0]
+    (resumed,) = run(ctl, [True], t0=6)
+    assert resumed.mode == "stabilize"
+    ctl.on_predictor_alive(False)
+    assert ctl.on_tick(now_ns=70_000_000).mode == "safe"
+    assert ctl.on_prediction(pred(8, True), 80_000_000).mode == "safe"  # still lost
+    ctl.on_predictor_alive(True)
+    assert ctl.on_prediction(pred(9, True), 90_000_000).mode == "stabilize"
+
+
+def test_other_models_are_ignored_and_bad_config_rejected():
+    ctl = make()
+    assert ctl.on_prediction(pred(0, True, model="other"), 0) is None
+    with pytest.raises(ValueError, match="delta"):
+        StabilizerConfig(delta=0.0)
