@@ -109,13 +109,20 @@ def _run_import(args: argparse.Namespace) -> int:
     return 0
 
 
+def _service_subcommands() -> list:
+    """Subcommands defined next to the code they run (each module's `add_subcommand`)."""
+    from slipguard.predictor import bench, train
+
+    return [train.add_subcommand, bench.add_subcommand]
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="slipguard",
         description="Tactile slip prediction and grip stabilization (Veiga et al. 2018).",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_collect, _add_realism, _add_import):
+    for add in (_add_collect, _add_realism, _add_import, *_service_subcommands()):
         add(sub)
     return parser
 

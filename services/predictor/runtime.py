@@ -1,0 +1,277 @@
+"""Serving runtime: load and validate registry models, predict p(slip) per 100 Hz frame.
+
+`load_model(dir)` checks, in order: the card decodes strictly (`ModelCardError`), the ONNX bytes
+match its sha256 (`ModelIntegrityError`), onnxruntime can load them and they have the slip
+model outputs (`ModelFormatError`), the input is float32 (N, card feature size)
+(`ModelInputError`), and a test inference on a rest frame's feature row is finite
+(`ModelFormatError`). Sessions run single-threaded (intra/inter op threads = 1: one core per
+model is the budget at 100 Hz and thread hand-offs cost more than a 200-tree forest).
+
+Per frame, inference runs through an onnxruntime IO binding on preallocated buffers: the feature
+row is copied into a float32 (1, size) array that the binding reads in place, and the outputs
+land in preallocated arrays, so a frame allocates nothing in onnxruntime. `StreamingPredictor`
+owns the feature streamers (one per distinct feature card, shared by every model reading that
+feature) and maps a tared x_t to p(slip) of each model.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import onnxruntime as ort
+
+from slipguard.constants import FEATURE_SIZE
+from slipguard.features import Feature, FeatureError, Streamer, feature_from_card
+from slipguard.predictor.models import (
+    CARD_FILE,
+    LABEL_OUTPUT,
+    MODEL_FILE,
+    PROBA_OUTPUT,
+    ModelCard,
+    ModelCardError,
+    ModelFormatError,
+    ModelInputError,
+    ModelIntegrityError,
+    Registry,
+    RegistryError,
+    decode_card,
+    sha256_hex,
+)
+
+
+def session_options() -> ort.SessionOptions:
+    """Single-threaded sequential sessions with full graph optimisation, quiet logs."""
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.log_severity_level = 3
+    return so
+
+
+def open_session(onnx_bytes: bytes, source: str = "model") -> ort.InferenceSession:
+    """An onnxruntime session on the CPU; ModelFormatError (one line) if the bytes do not load."""
+    try:
+        return ort.InferenceSession(
+            onnx_bytes, session_options(), providers=["CPUExecutionProvider"]
+        )
+    except Exception as err:  # onnxruntime raises its own pybind classes (InvalidProtobuf, Fail)
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ModelFormatError(f"{source}: not a loadable ONNX model ({first[:200]})") from None
+
+
+def check_signature(session: ort.InferenceSession, size: int, source: str = "model") -> str:
+    """The input name, after checking one float input (N, size) and the two slip outputs."""
+    inputs = session.get_inputs()
+    if len(inputs) != 1:
+        raise ModelInputError(f"{source}: ONNX model has {len(inputs)} inputs, expected 1")
+    inp = inputs[0]
+    shape = list(inp.shape)
+    if inp.type != "tensor(float)" or len(shape) != 2 or shape[1] != size:
+        raise ModelInputError(
+            f"{source}: ONNX input {inp.name!r} is {inp.type} {shape}, the card's feature needs "
+            f"tensor(float) [N, {size}]"
+        )
+    outputs = {o.name: o.type for o in session.get_outputs()}
+    want = {LABEL_OUTPUT: "tensor(int64)", PROBA_OUTPUT: "tensor(float)"}
+    if any(outputs.get(k) != v for k, v in want.items()):
+        raise ModelFormatError(f"{source}: ONNX outputs are {outputs}, expected {want}")
+    return inp.name
+
+
+class BoundSession:
+    """A session's IO binding: reads a (1, size) float32 buffer in place, writes own outputs."""
+
+    def __init__(self, session: ort.InferenceSession, input_name: str, x: np.ndarray) -> None:
+        self.session = session
+        self.x = x
+        self.prob = np.zeros((1, 2), dtype=np.float32)
+        self.label = np.zeros(1, dtype=np.int64)
+        self.binding = session.io_binding()
+        # OrtValues wrap the numpy buffers without a copy: the binding sees every new row.
+        self._values = [ort.OrtValue.ortvalue_from_numpy(a) for a in (x, self.prob, self.label)]
+        self.binding.bind_ortvalue_input(input_name, self._values[0])
+        self.binding.bind_ortvalue_output(PROBA_OUTPUT, self._values[1])
+        self.binding.bind_ortvalue_output(LABEL_OUTPUT, self._values[2])
+
+    def run(self) -> float:
+        """Infer on the current content of `x`; p(slip)."""
+        self.session.run_with_iobinding(self.binding)
+        return float(self.prob[0, 1])
+
+
+class SlipModel:
+    """A validated registry model: its card, feature, onnxruntime session and bound buffers."""
+
+    def __init__(self, card: ModelCard, onnx_bytes: bytes, source: str = "model") -> None:
+        if sha256_hex(onnx_bytes) != card.onnx_sha256:
+            raise ModelIntegrityError(
+                f"{source}: sha256 of the ONNX bytes does not match the card (file changed or "
+                "corrupt)"
+            )
+        try:
+            self.feature: Feature = feature_from_card(msgspec_to_dict(card.feature))
+        except FeatureError as err:
+            raise ModelCardError(f"{source}: card feature: {err}") from None
+        self.card = card
+        self.source = source
+        self.session = open_session(onnx_bytes, source)
+        self.input_name = check_signature(self.session, card.input_size, source)
+        self._x = np.zeros((1, card.input_size), dtype=np.float32)
+        self._bound = self.bind(self._x)
+        self._self_test()
+
+    @property
+    def name(self) -> str:
+        return self.card.name
+
+    @property
+    def size(self) -> int:
+        return self.card.input_size
+
+    def bind(self, x: np.ndarray) -> BoundSession:
+        """An IO binding reading the float32 (1, size) buffer `x` (shared by a feature group)."""
+        if x.dtype != np.float32 or x.shape != (1, self.size) or not x.flags.c_contiguous:
+            raise ValueError(f"input buffer must be C-contiguous float32 (1, {self.size})")
+        return BoundSession(self.session, self.input_name, x)
+
+    def _self_test(self) -> None:
+        """A test inference on the feature row of a rest frame: finite probabilities, a label."""
+        row = self.feature.stream().push(np.zeros(FEATURE_SIZE))
+        p = self.predict_row(row)
+        prob, label = self._bound.prob, self._bound.label
+        finite = bool(np.isfinite(prob).all())
+        if not (finite and 0.0 <= p <= 1.0 and abs(prob.sum() - 1.0) < 1e-4 and label[0] in (0, 1)):
+            raise ModelFormatError(
+                f"{self.source}: test inference gave probabilities {prob.tolist()}, label "
+                f"{label.tolist()} (expected finite probabilities in [0, 1] summing to 1, label "
+                "0 or 1)"
+            )
+
+    def predict_row(self, row: np.ndarray) -> float:
+        """p(slip) of one feature row (size,), through the preallocated float32 buffer."""
+        self._x[0] = row
+        return self._bound.run()
+
+    def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(labels (n,) int64, p(slip) (n,) float32) for feature rows X (n, size): batch use."""
+        X = np.ascontiguousarray(X, dtype=np.float32)
+        if X.ndim != 2 or X.shape[1] != self.size:
+            raise ModelInputError(f"{self.source}: X must be (n, {self.size}), got {X.shape}")
+        label, prob = self.session.run([LABEL_OUTPUT, PROBA_OUTPUT], {self.input_name: X})
+        return label, prob[:, 1]
+
+    def __repr__(self) -> str:
+        return f"SlipModel({self.name!r}, feature={self.card.feature.name}, size={self.size})"
+
+
+def msgspec_to_dict(struct: object) -> dict:
+    """A msgspec Struct as plain builtins (dict/list), e.g. a FeatureCard for feature_from_card."""
+    return msgspec.to_builtins(struct)
+
+
+def load_model(model_dir: Path) -> SlipModel:
+    """Load and validate `<model_dir>/{card.json, model.onnx}` (see module docstring)."""
+    model_dir = Path(model_dir)
+    card_path, onnx_path = model_dir / CARD_FILE, model_dir / MODEL_FILE
+    try:
+        card_bytes = card_path.read_bytes()
+    except OSError as err:
+        raise ModelCardError(f"{card_path}: cannot read model card ({err.strerror})") from None
+    card = decode_card(card_bytes, str(card_path))
+    try:
+        onnx_bytes = onnx_path.read_bytes()
+    except OSError as err:
+        raise ModelFormatError(f"{onnx_path}: cannot read ONNX model ({err.strerror})") from None
+    return SlipModel(card, onnx_bytes, str(model_dir))
+
+
+def load_registry(root: Path, names: Iterable[str] | None = None) -> list[SlipModel]:
+    """Load models of a registry directory (all, or `names` in that order)."""
+    registry = Registry(root)
+    available = registry.names()
+    names = available if names is None else list(names)
+    if missing := [n for n in names if n not in available]:
+        raise RegistryError(f"{root}: no model(s) {missing}; available: {available}")
+    return [load_model(registry.model_dir(n)) for n in names]
+
+
+def feature_key(model: SlipModel) -> str:
+    """Models with equal keys read the same feature and can share one streamer."""
+    return json.dumps(msgspec_to_dict(model.card.feature), sort_keys=True)
+
+
+class _Group:
+    """One streamer and its float32 row buffer, shared by the models of one feature card."""
+
+    def __init__(self, feature: Feature) -> None:
+        self.feature = feature
+        self.streamer: Streamer = feature.stream()
+        self.x = np.zeros((1, feature.size), dtype=np.float32)
+        self.members: list[tuple[str, BoundSession]] = []
+
+
+class StreamingPredictor:
+    """Tared frames x_t in, p(slip) of every served model out; one streamer per feature card.
+
+    `push(x_t)` returns a new (n_models,) float64 array in `names` order; `labels` holds the
+    models' classes (the ONNX label: 1 when p(slip) > p(static)) for the last frame. Call
+    `reset()` at the start of a trial (the features' history restarts, §2.3). `add` / `remove`
+    change the served set between frames (hot swap); a model added mid-trial whose feature is
+    new starts that feature's history at the next frame.
+    """
+
+    def __init__(self, models: Iterable[SlipModel] = ()) -> None:
+        self._groups: dict[str, _Group] = {}
+        self._order: list[tuple[str, _Group, BoundSession]] = []
+        for m in models:
+            self.add(m)
+
+    @property
+    def names(self) -> list[str]:
+        return [name for name, _, _ in self._order]
+
+    def add(self, model: SlipModel) -> None:
+        """Serve `model` too (its name must be new)."""
+        if model.name in self.names:
+            raise RegistryError(f"model {model.name!r} is already served")
+        key = feature_key(model)
+        group = self._groups.get(key)
+        if group is None:
+            group = self._groups[key] = _Group(model.feature)
+        bound = model.bind(group.x)
+        group.members.append((model.name, bound))
+        self._order.append((model.name, group, bound))
+
+    def remove(self, name: str) -> None:
+        """Stop serving the model `name` (a streamer no model reads is dropped)."""
+        if name not in self.names:
+            raise RegistryError(f"model {name!r} is not served; served: {self.names}")
+        self._order = [entry for entry in self._order if entry[0] != name]
+        for key, group in list(self._groups.items()):
+            group.members = [m for m in group.members if m[0] != name]
+            if not group.members:
+                del self._groups[key]
+
+    def reset(self) -> None:
+        """Start a new trial: every streamer forgets its history."""
+        for group in self._groups.values():
+            group.streamer.reset()
+
+    def push(self, x_t: np.ndarray) -> np.ndarray:
+        """p(slip) of each model (`names` order) for the tared frame x_t (44,)."""
+        for group in self._groups.values():
+            group.x[0] = group.streamer.push(x_t)
+            for _, bound in group.members:
+                bound.session.run_with_iobinding(bound.binding)
+        return np.array([bound.prob[0, 1] for _, _, bound in self._order], dtype=np.float64)
+
+    @property
+    def labels(self) -> np.ndarray:
+        """The models' 0/1 classes for the last pushed frame (`names` order)."""
+        return np.array([bound.label[0] for _, _, bound in self._order], dtype=np.int64)
