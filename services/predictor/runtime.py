@@ -248,6 +248,29 @@ class StreamingPredictor:
         group.members.append((model.name, bound))
         self._order.append((model.name, group, bound))
 
+    def replace(self, model: SlipModel) -> None:
+        """Serve `model` in place of the served model of the same name, at the same position.
+
+        Feature histories carry on: if the new model reads a feature already streamed, it
+        shares that streamer, so its first answer already has the full history.
+        """
+        names = self.names
+        if model.name not in names:
+            raise RegistryError(f"model {model.name!r} is not served; served: {names}")
+        key = feature_key(model)
+        group = self._groups.get(key)
+        if group is None:
+            group = self._groups[key] = _Group(model.feature)
+        bound = model.bind(group.x)
+        index = names.index(model.name)
+        _, old_group, _ = self._order[index]
+        old_group.members = [m for m in old_group.members if m[0] != model.name]
+        group.members.append((model.name, bound))
+        self._order[index] = (model.name, group, bound)
+        for k, g in list(self._groups.items()):
+            if not g.members:
+                del self._groups[k]
+
     def remove(self, name: str) -> None:
         """Stop serving the model `name` (a streamer no model reads is dropped)."""
         if name not in self.names:

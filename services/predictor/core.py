@@ -1,0 +1,83 @@
+"""The predictor service's pure core: frames in, one SlipPrediction per served model out.
+
+Models are swapped and rolled back between two frames (the shell calls `swap` from the same
+loop that calls `on_frame`), so no frame is missed or answered twice. A candidate model is
+validated by `SlipModel` before it replaces anything (card, sha256, input size, a finite test
+inference); a refused one leaves the served set as it was.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slipguard.messages import BioTacFrame, SensorBaseline, SlipPrediction
+from slipguard.predictor.models import ModelCard, RegistryError, decode_card
+from slipguard.predictor.runtime import SlipModel, StreamingPredictor
+
+
+class PredictorCore:
+    """Tares frames with the sensor's baseline and runs every served model on each frame."""
+
+    def __init__(self, models: list[SlipModel]) -> None:
+        self._models: dict[str, SlipModel] = {}
+        self._history: dict[str, list[SlipModel]] = {}  # earlier versions, for rollback
+        self._stream = StreamingPredictor()
+        for model in models:
+            self._serve(model)
+        self.baseline: np.ndarray | None = None
+
+    @property
+    def names(self) -> list[str]:
+        return self._stream.names
+
+    def cards(self) -> dict[str, ModelCard]:
+        return {name: self._models[name].card for name in self.names}
+
+    def on_baseline(self, baseline: SensorBaseline) -> None:
+        """A new baseline starts a new trial: the features' history restarts (§2.3)."""
+        self.baseline = np.asarray(baseline.values, float)
+        self._stream.reset()
+
+    def on_frame(self, frame: BioTacFrame) -> list[SlipPrediction]:
+        """p(slip) of every model for this frame; nothing until the baseline is known."""
+        if self.baseline is None:
+            return []
+        probs = self._stream.push(frame.vector() - self.baseline)
+        labels = self._stream.labels
+        return [
+            SlipPrediction(
+                seq=frame.seq,
+                stamp_ns=frame.stamp_ns,
+                model=name,
+                horizon_frames=self._models[name].card.horizon.frames,
+                probability=float(min(max(p, 0.0), 1.0)),
+                slip=bool(label == 1),
+            )
+            for name, p, label in zip(self.names, probs, labels, strict=True)
+        ]
+
+    def swap(self, card_bytes: bytes, onnx_bytes: bytes) -> ModelCard:
+        """Validate a model and serve it under its card's name (replacing that name's model)."""
+        card = decode_card(card_bytes, "swap")
+        model = SlipModel(card, onnx_bytes, source=f"swap {card.name}")
+        if model.name in self._models:
+            self._history.setdefault(model.name, []).append(self._models[model.name])
+            self._stream.replace(model)
+            self._models[model.name] = model
+        else:
+            self._serve(model)
+        return card
+
+    def rollback(self, name: str) -> ModelCard:
+        """Serve the version of `name` that the last swap replaced."""
+        earlier = self._history.get(name)
+        if not earlier:
+            raise RegistryError(f"model {name!r} has no earlier version to roll back to")
+        model = earlier.pop()
+        self._stream.replace(model)
+        self._models[name] = model
+        return model.card
+
+    def _serve(self, model: SlipModel) -> None:
+        self._stream.add(model)
+        self._models[model.name] = model
