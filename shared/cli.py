@@ -109,26 +109,39 @@ def _run_import(args: argparse.Namespace) -> int:
     return 0
 
 
-def _service_subcommands() -> list:
-    """Subcommands defined next to the code they run (each module's `add_subcommand`)."""
-    from slipguard.predictor import bench, train
+# Subcommands defined next to the code they run (each module's `add_subcommand`), imported
+# only when asked for, so that starting one service does not import every library.
+EXTERNAL = {
+    "train": "slipguard.predictor.train",
+    "bench": "slipguard.predictor.bench",
+    "up": "slipguard.launcher",
+    "status": "slipguard.ops",
+    "echo": "slipguard.ops",
+}
 
-    return [train.add_subcommand, bench.add_subcommand]
+
+def _external_adders(argv: list[str]) -> list:
+    import importlib
+
+    wanted = [a for a in argv if not a.startswith("-")][:1]
+    modules = [EXTERNAL[wanted[0]]] if wanted and wanted[0] in EXTERNAL else EXTERNAL.values()
+    return [importlib.import_module(m).add_subcommand for m in dict.fromkeys(modules)]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="slipguard",
         description="Tactile slip prediction and grip stabilization (Veiga et al. 2018).",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_collect, _add_realism, _add_import, *_service_subcommands()):
+    for add in (_add_collect, _add_realism, _add_import, *_external_adders(argv or [])):
         add(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(argv).parse_args(argv)
     try:
         return args.run(args)
     except USER_ERRORS as err:

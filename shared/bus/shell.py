@@ -1,0 +1,542 @@
+"""The Zenoh shell around a pure service core (DESIGN §3): session, liveliness, health, shutdown.
+
+Threading: zenoh callbacks run on zenoh-owned threads and must not block, so they only copy the
+payload into a bounded per-key inbox lane (oldest evicted and counted `dropped` when full). The
+thread calling `run()`/`spin()` (the service's main thread) decodes strictly, calls handlers,
+liveliness and query callbacks one at a time in arrival order, so a core needs no locks.
+The health queryable is answered on the zenoh thread from lock-protected counters.
+"""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import os
+import signal
+import threading
+import time
+import weakref
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgspec
+import zenoh
+
+from slipguard.bus.config import BusConfig
+from slipguard.bus.health import Counters, Health, percentiles_ms
+from slipguard.messages import decode, encode
+
+POLL_S = 0.05  # longest the loop sleeps before it looks at the stop flag and the timers
+LOG_EVERY_S = 1.0  # one log line per key and kind of failure at most this often
+CONTROL_CAPACITY = 1024  # queued liveliness changes and queries
+MSGPACK = "application/msgpack"
+
+
+class BusConnectError(OSError):
+    """The zenoh session could not be opened (no router/peer at the connect endpoints)."""
+
+
+@dataclass(frozen=True)
+class QueryRequest:
+    """A query as a handler sees it: concrete or wildcard key, selector parameters, payload."""
+
+    key: str
+    params: dict[str, str]
+    payload: bytes | None
+
+
+@dataclass(frozen=True)
+class QueryReply:
+    """One reply to `ServiceShell.query`: the payload, or the error text of a reply_err."""
+
+    key: str
+    payload: bytes | None
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        """True for a normal reply."""
+        return self.error is None
+
+
+def payload_bytes(value: Any) -> bytes:
+    """Wire bytes of a reply or publication: msgspec Struct (MessagePack), bytes or str."""
+    if isinstance(value, msgspec.Struct):
+        return encode(value)
+    if isinstance(value, bytes | bytearray | memoryview):
+        return bytes(value)
+    if isinstance(value, str):
+        return value.encode()
+    raise TypeError(f"cannot send a {type(value).__name__}: give a message, bytes or str")
+
+
+def _is_wild(key: str) -> bool:
+    return "*" in key or "$" in key
+
+
+@dataclass
+class _Lane:
+    """A bounded FIFO of items for one subscription (or the control events)."""
+
+    key: str
+    capacity: int | None  # None: unbounded (lockstep: every message matters)
+    deliver: Callable[[Any], None]
+    evict: Callable[[Any], None] | None = None
+    items: deque = field(default_factory=deque)
+
+
+class _Inbox:
+    """All lanes of a shell; the loop takes the oldest item across lanes."""
+
+    def __init__(self, on_drop: Callable[[_Lane], None]) -> None:
+        self._cond = threading.Condition(threading.Lock())
+        self._lanes: list[_Lane] = []
+        self._n = 0
+        self._on_drop = on_drop
+
+    def lane(
+        self, key: str, capacity: int | None, deliver: Callable, evict: Callable | None = None
+    ) -> _Lane:
+        if capacity is not None and capacity < 1:
+            raise ValueError(f"inbox capacity {capacity} for {key}: must be >= 1 or None")
+        lane = _Lane(key, capacity, deliver, evict)
+        with self._cond:
+            self._lanes.append(lane)
+        return lane
+
+    def push(self, lane: _Lane, item: Any) -> None:
+        evicted = None
+        with self._cond:
+            if lane.capacity is not None and len(lane.items) >= lane.capacity:
+                evicted = lane.items.popleft()[1]
+            self._n += 1
+            lane.items.append((self._n, item))
+            self._cond.notify()
+        if evicted is not None:
+            self._on_drop(lane)
+            if lane.evict is not None:
+                lane.evict(evicted)
+
+    def pop(self, timeout: float) -> tuple[_Lane, Any] | None:
+        with self._cond:
+            if not any(lane.items for lane in self._lanes):
+                self._cond.wait(timeout)
+            heads = [lane for lane in self._lanes if lane.items]
+            if not heads:
+                return None
+            lane = min(heads, key=lambda la: la.items[0][0])
+            return lane, lane.items.popleft()[1]
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+
+class _RateLimitedLog:
+    """One warning line per (key, kind) at most every LOG_EVERY_S, with a suppressed count."""
+
+    def __init__(self, log: logging.Logger) -> None:
+        self._log = log
+        self._last: dict[tuple[str, str], tuple[float, int]] = {}
+        self._lock = threading.Lock()
+
+    def warn(self, key: str, kind: str, text: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            last, suppressed = self._last.get((key, kind), (-1e9, 0))
+            if now - last < LOG_EVERY_S:
+                self._last[(key, kind)] = (last, suppressed + 1)
+                return
+            self._last[(key, kind)] = (now, 0)
+        more = f" (+{suppressed} more)" if suppressed else ""
+        self._log.warning("%s%s", text, more)
+
+
+@dataclass
+class _Timer:
+    period_s: float
+    fn: Callable[[], None]
+    name: str
+    due: float = 0.0
+
+
+class ServiceShell:
+    """Session, liveliness token, strict subscriptions, publishers, health and clean shutdown.
+
+    Use as `with ServiceShell(bus) as shell: shell.subscribe(...); shell.run()`. From open()
+    to close(), SIGINT and SIGTERM (main thread) only ask the loop to stop: `run()` returns,
+    the `with` block closes the session, and the process can exit 0 (a second signal forces).
+    `handle_signals=False` leaves the process's handlers alone (shells inside tests, tools).
+    """
+
+    def __init__(
+        self, bus: BusConfig, *, log: logging.Logger | None = None, handle_signals: bool = True
+    ) -> None:
+        self.bus = bus
+        self._handle_signals = handle_signals
+        self.name = bus.name
+        self.keys = bus.keys
+        self.counters = Counters()
+        self._log = log or logging.getLogger(f"slipguard.bus.{bus.name}")
+        self._warn = _RateLimitedLog(self._log).warn
+        self._inbox = _Inbox(lambda lane: self.counters.add(lane.key, "dropped"))
+        self._control = self._inbox.lane("control", CONTROL_CAPACITY, self._run_control)
+        self._control.evict = self._evict_control
+        self._session: zenoh.Session | None = None
+        self._entities: list[Any] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._pub_lock = threading.Lock()
+        self._timers: list[_Timer] = []
+        self._stopping = False  # a plain flag: safe to set from a signal handler
+        self._restore_signals: Callable[[], None] = _nothing
+        self._started = time.monotonic()
+
+    # -- session ---------------------------------------------------------------------------
+    def open(self) -> ServiceShell:
+        """Open the session, declare `<prefix>/alive/<name>` and the health queryable."""
+        bus = self.bus
+        if self._session is not None:
+            raise RuntimeError(f"{self.name}: the shell is already open")
+        try:
+            self._session = zenoh.open(bus.zenoh())
+        except zenoh.ZError as err:
+            where = ", ".join(bus.connect) or "no connect endpoint"
+            raise BusConnectError(
+                f"{self.name}: cannot open a zenoh {bus.mode} session ({where}): {err}"
+            ) from None
+        self._started = time.monotonic()
+        _OPEN.add(self)
+        self._restore_signals = self._install_signals()
+        self._entities.append(self._session.liveliness().declare_token(self.keys.alive(self.name)))
+        health_key = self.keys.health(self.name)
+        self.queryable(health_key, lambda _req: self.health(), inline=True)
+        return self
+
+    def close(self) -> None:
+        """Close the session (undeclares the token: watchers see this service go)."""
+        self._stopping = True
+        _OPEN.discard(self)
+        session, self._session = self._session, None
+        if session is not None:
+            self._entities.clear()
+            self._publishers.clear()
+            session.close()
+        self._restore_signals()
+        self._restore_signals = _nothing
+
+    def __enter__(self) -> ServiceShell:
+        return self if self._session is not None else self.open()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        """The open zenoh session (raises if the shell is not open)."""
+        if self._session is None:
+            raise RuntimeError(f"{self.name}: the shell is not open (use `with ServiceShell(...)`)")
+        return self._session
+
+    # -- streams -----------------------------------------------------------------------------
+    def subscribe(
+        self,
+        key: str,
+        kind: type,
+        handler: Callable[..., None],
+        *,
+        capacity: int | None = 64,
+        deadline_s: float | None = None,
+        pass_key: bool = False,
+    ) -> None:
+        """Decode messages of type `kind` on `key` strictly and call `handler(msg)` in the loop.
+
+        Bad payloads are counted `rejected` and logged (rate-limited); a full lane evicts its
+        oldest item (`dropped`; `capacity=None` never drops, for lockstep runs); handling later
+        than `deadline_s` after receipt counts `late`.
+        With `pass_key`, the handler is called as `handler(concrete_key, msg)`.
+        """
+        deadline_ns = None if deadline_s is None else int(deadline_s * 1e9)
+
+        def deliver(item: tuple[int, str, bytes]) -> None:
+            self._deliver(key, kind, handler, deadline_ns, pass_key, item)
+
+        lane = self._inbox.lane(key, capacity, deliver)
+        push = self._inbox.push
+
+        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: copy and enqueue only
+            if sample.kind == zenoh.SampleKind.PUT:
+                push(
+                    lane, (time.perf_counter_ns(), str(sample.key_expr), sample.payload.to_bytes())
+                )
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+
+    def _deliver(
+        self,
+        key: str,
+        kind: type,
+        handler: Callable[..., None],
+        deadline_ns: int | None,
+        pass_key: bool,
+        item: tuple[int, str, bytes],
+    ) -> None:
+        received_ns, concrete, payload = item
+        try:
+            message = decode(kind, payload)
+        except Exception as err:  # MessageError, or anything a broken payload provokes
+            self.counters.add(key, "rejected")
+            self.counters.last_error = f"{concrete}: {err}"
+            self._warn(key, "rejected", f"rejected payload on {concrete}: {err}")
+            return
+        self.counters.add(key, "received")
+        self._call(key, handler, *((concrete, message) if pass_key else (message,)))
+        latency = time.perf_counter_ns() - received_ns
+        self.counters.latency(latency)
+        if deadline_ns is not None and latency > deadline_ns:
+            self.counters.add(key, "late")
+
+    def _call(self, key: str, fn: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except Exception as err:
+            self.counters.add(key, "errors")
+            text = f"{type(err).__name__}: {err}"
+            self.counters.last_error = f"{key}: {text}"
+            self._warn(key, "error", f"handler for {key} raised {text}")
+            return None
+
+    def publish(self, key: str, message: msgspec.Struct, *, express: bool = True) -> None:
+        """Encode and put `message` on `key` (publisher declared once per key)."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            with self._pub_lock:
+                pub = self._publishers.get(key)
+                if pub is None:
+                    enc = zenoh.Encoding(MSGPACK).with_schema(type(message).__name__)
+                    pub = self.session.declare_publisher(key, encoding=enc, express=express)
+                    self._publishers[key] = pub
+        pub.put(encode(message))
+        self.counters.add(key, "published")
+
+    def count_late(self, key: str, n: int = 1) -> None:
+        """Flag `n` messages on `key` as late (a service's own deadline logic)."""
+        self.counters.add(key, "late", n)
+
+    # -- queries and liveliness --------------------------------------------------------------
+    def queryable(
+        self, key: str, handler: Callable[[QueryRequest], Any], *, inline: bool = False
+    ) -> None:
+        """Answer queries on `key` with `handler(request)`; an exception becomes reply_err.
+
+        The handler returns None (no reply), a message/bytes/str replied on the queryable's key
+        (or the query's own key when the queryable is a wildcard), or (key, payload) pairs.
+        It runs in the loop, or on the zenoh thread when `inline` (it must then be quick and
+        thread-safe).
+        """
+
+        def on_query(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else None
+            req = QueryRequest(str(query.key_expr), dict(query.parameters), payload)
+            if inline:
+                self._answer(key, handler, query, req)
+            else:
+                self._inbox.push(self._control, ("query", key, handler, query, req))
+
+        self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def _answer(
+        self,
+        key: str,
+        handler: Callable[[QueryRequest], Any],
+        query: zenoh.Query,
+        req: QueryRequest,
+    ) -> None:
+        try:
+            result = handler(req)
+            for reply_key, value in self._replies(key, req, result):
+                query.reply(reply_key, payload_bytes(value))
+        except Exception as err:
+            self.counters.add(key, "errors")
+            self._warn(key, "query", f"query {req.key} failed: {err}")
+            query.reply_err(f"{self.name}: {type(err).__name__}: {err}")
+        finally:
+            query.drop()
+
+    @staticmethod
+    def _replies(key: str, req: QueryRequest, result: Any) -> Iterable[tuple[str, Any]]:
+        if result is None:
+            return []
+        if isinstance(result, msgspec.Struct | bytes | bytearray | memoryview | str):
+            if not _is_wild(key):
+                return [(key, result)]
+            if _is_wild(req.key):
+                raise ValueError(f"query a concrete key under {key}, not {req.key}")
+            return [(req.key, result)]
+        return list(result)
+
+    def query(
+        self, selector: str, payload: Any = None, *, timeout: float = 2.0
+    ) -> list[QueryReply]:
+        """Query `selector` and collect every reply (errors included) within `timeout`."""
+        body = None if payload is None else payload_bytes(payload)
+        replies = self.session.get(
+            selector, payload=body, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
+        )
+        return [_reply(r) for r in replies]
+
+    def watch_liveliness(
+        self, service: str | None, on_change: Callable[[str, bool], None], *, history: bool = True
+    ) -> None:
+        """Call `on_change(service, alive)` in the loop when a service's token appears or goes.
+
+        `service=None` watches every service under the prefix; with `history`, tokens already
+        present are reported as appearing.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            alive = sample.kind == zenoh.SampleKind.PUT
+            self._inbox.push(self._control, ("alive", str(sample.key_expr), alive, on_change))
+
+        key = self.keys.alive(service)
+        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=history)
+        self._entities.append(sub)
+
+    def alive_services(self, timeout: float = 2.0) -> set[str]:
+        """Names of the services whose liveliness token is present now."""
+        replies = self.session.liveliness().get(self.keys.alive(), timeout=timeout)
+        return {self.keys.service_of_alive(str(r.ok.key_expr)) for r in replies if r.ok}
+
+    def _run_control(self, item: tuple) -> None:
+        if item[0] == "query":
+            _, key, handler, query, req = item
+            self._answer(key, handler, query, req)
+        else:
+            _, key, alive, on_change = item
+            self._call(key, on_change, self.keys.service_of_alive(key), alive)
+
+    @staticmethod
+    def _evict_control(item: tuple) -> None:
+        if item[0] == "query":
+            item[3].drop()  # finalise: the querier sees no reply rather than hanging
+
+    # -- health --------------------------------------------------------------------------------
+    def health(self) -> Health:
+        """The health message: counters summed over keys, per-key counters, latency."""
+        keys, totals, lat = self.counters.snapshot()
+        p50, p90, p99 = percentiles_ms(lat)
+        return Health(
+            service=self.name,
+            pid=os.getpid(),
+            zid=str(self.session.zid()),
+            mode=self.bus.mode,
+            stamp_ns=time.time_ns(),
+            uptime_s=time.monotonic() - self._started,
+            latency_n=int(lat.size),
+            latency_p50_ms=p50,
+            latency_p90_ms=p90,
+            latency_p99_ms=p99,
+            keys=keys,
+            last_error=self.counters.last_error[:300],
+            **totals,
+        )
+
+    # -- the loop ------------------------------------------------------------------------------
+    def every(self, period_s: float, fn: Callable[[], None], name: str = "timer") -> None:
+        """Call `fn()` in the loop every `period_s` (missed periods are skipped, counted late)."""
+        if period_s <= 0:
+            raise ValueError(f"timer period {period_s} s: must be > 0")
+        self._timers.append(_Timer(period_s, fn, name, time.monotonic() + period_s))
+
+    def _run_timers(self) -> float:
+        now = time.monotonic()
+        wait = POLL_S
+        for t in self._timers:
+            if now >= t.due:
+                t.due += t.period_s
+                if t.due <= now:
+                    missed = int((now - t.due) // t.period_s) + 1
+                    self.counters.add(t.name, "late", missed)
+                    t.due += missed * t.period_s
+                self._call(t.name, t.fn)
+            wait = min(wait, t.due - now)
+        return max(wait, 0.0)
+
+    def spin(self, duration_s: float = 0.0) -> int:
+        """Handle queued items and due timers for up to `duration_s`; returns items handled."""
+        end = time.monotonic() + duration_s
+        handled = 0
+        while not self._stopping:
+            got = self._inbox.pop(min(self._run_timers(), max(end - time.monotonic(), 0.0)))
+            if got is not None:
+                lane, item = got
+                lane.deliver(item)
+                handled += 1
+            elif time.monotonic() >= end:
+                break
+        return handled
+
+    def run(self, until: Callable[[], bool] | None = None) -> None:
+        """Handle messages until SIGINT/SIGTERM, `stop()`, or `until()` turns true."""
+        while not self._stopping and not (until is not None and until()):
+            self.spin(POLL_S)
+
+    def stop(self) -> None:
+        """Ask the loop to return (thread-safe)."""
+        self._stopping = True
+        self._inbox.wake()
+
+    @property
+    def stopping(self) -> bool:
+        """True once a stop was asked for."""
+        return self._stopping
+
+    def _install_signals(self) -> Callable[[], None]:
+        """From open() to close(), SIGINT/SIGTERM set the stop flag (main thread only); a
+        second signal restores the previous handler and re-sends itself (force quit)."""
+        if not self._handle_signals or threading.current_thread() is not threading.main_thread():
+            return _nothing
+        previous: dict[int, Any] = {}
+
+        def on_signal(signum: int, _frame: object) -> None:
+            if not self._stopping:
+                self._stopping = True  # the loop notices within POLL_S; no locks in a handler
+                return
+            signal.signal(signum, previous[signum])
+            os.kill(os.getpid(), signum)
+
+        previous.update({s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)})
+
+        def restore() -> None:
+            for s, h in previous.items():
+                signal.signal(s, h)
+
+        return restore
+
+
+def _nothing() -> None:
+    return None
+
+
+_OPEN: weakref.WeakSet[ServiceShell] = weakref.WeakSet()
+
+
+def _close_open_shells() -> None:
+    """Close shells left open at exit: an open zenoh session can make exit hang (DESIGN §4)."""
+    for shell in list(_OPEN):
+        shell.close()
+
+
+# zenoh-python runs Python callbacks on its own non-daemon threads, which live until their
+# subscriber is undeclared; the interpreter joins such threads *before* atexit handlers run, so
+# a shell left open would hang the exit. threading._register_atexit runs before that join (it is
+# what concurrent.futures uses); plain atexit is the fallback.
+getattr(threading, "_register_atexit", atexit.register)(_close_open_shells)
+
+
+def _reply(reply: zenoh.Reply) -> QueryReply:
+    if reply.ok is not None:
+        return QueryReply(str(reply.ok.key_expr), reply.ok.payload.to_bytes())
+    err = reply.err
+    return QueryReply("", None, err.payload.to_string() if err is not None else "unknown error")

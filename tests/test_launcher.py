@@ -1,0 +1,264 @@
+"""`slipguard up`, `status` and `echo`: the stack table, the topologies, real processes.
+
+The launcher runs as its own process (`python -m slipguard.launcher up`), starting heartbeat
+services; the tests talk to it the way an operator would: read its output, run the tools,
+press Ctrl-C (SIGINT), then check that every child is gone.
+"""
+
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgspec
+import pytest
+
+from slipguard.bus import Health, KeyCounters, Keys, free_ports
+from slipguard.bus.heartbeat import rest_frame
+from slipguard.launcher import (
+    HEARTBEAT_STACK,
+    ROUTER_NAME,
+    StackError,
+    load_stack,
+    plan_stack,
+)
+from slipguard.messages import encode
+from slipguard.ops import absolute_key, describe, format_status
+
+WAIT_S = 40.0  # generous: the machine is shared; no test asserts a duration
+PY = sys.executable
+
+
+def write_stack(path: Path, rows: list[str]) -> Path:
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def heartbeat_rows(names: list[str], rate: int = 50) -> list[str]:
+    rows = []
+    for n in names:
+        rows += [
+            "[[service]]",
+            f'name = "{n}"',
+            f'args = ["-m", "slipguard.bus.heartbeat", "--rate", "{rate}"]',
+        ]
+    return rows
+
+
+class Up:
+    """A running `slipguard up` process and the lines it printed so far."""
+
+    def __init__(self, *args: str) -> None:
+        cmd = [PY, "-m", "slipguard.launcher", "up", *args]
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+
+    def wait_for(self, pattern: str, timeout: float = WAIT_S) -> re.Match:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for line in list(self.lines):
+                if m := re.search(pattern, line):
+                    return m
+            if self.proc.poll() is not None and not self._reader.is_alive():
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"no line matching {pattern!r}:\n" + "\n".join(self.lines))
+
+    def child_pids(self) -> dict[str, int]:
+        found = (re.search(r"started (\S+) pid (\d+)", ln) for ln in list(self.lines))
+        return {m[1]: int(m[2]) for m in found if m}
+
+    def wait(self) -> int:
+        """The exit code of a launcher that ends by itself."""
+        rc = self.proc.wait(WAIT_S)
+        self._reader.join(5)
+        return rc
+
+    def finish(self, sig: int = signal.SIGINT) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(WAIT_S)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self._reader.join(5)
+
+
+def gone(pid: int, timeout: float = 10.0) -> bool:
+    """True once no process `pid` exists (a zombie still counts as existing)."""
+    end = time.monotonic() + timeout
+    while Path(f"/proc/{pid}").exists():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def tool(*args: str) -> subprocess.CompletedProcess:
+    cmd = [PY, "-m", "slipguard.ops", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=WAIT_S)
+
+
+# -- the stack table and the plan (no processes) --------------------------------------------
+@pytest.mark.parametrize(
+    ("rows", "message"),
+    [
+        (["[[service]]", 'name = "a"', "colour = 1"], "unknown field `colour`"),
+        (["[[service]]", 'name = "a"', "[[service]]", 'name = "a"'], "unique: a"),
+        (["[[service]]", f'name = "{ROUTER_NAME}"'], "reserved"),
+        (["[[service]]", 'name = "a/b"'], "not a key chunk"),
+        (["service = []"], "at least one"),
+        (["[[service]", 'name = "a"'], "stack"),
+    ],
+)
+def test_bad_stack_files_are_refused_with_a_named_reason(tmp_path, rows, message):
+    path = write_stack(tmp_path / "stack.toml", rows)
+    with pytest.raises(StackError, match=re.escape(message)):
+        load_stack(path)
+
+
+def test_missing_stack_names_the_builtins(tmp_path):
+    with pytest.raises(StackError, match="built-in stacks: slipguard, heartbeat"):
+        load_stack(tmp_path / "nope.toml")
+
+
+def test_peer_mesh_dials_every_earlier_service_once():
+    plan = plan_stack(HEARTBEAT_STACK, prefix="slipguard/t")
+    listens = [n.bus.listen[0] for n in plan.nodes]
+    assert len(set(listens)) == len(listens) == 3
+    for i, node in enumerate(plan.nodes):
+        assert node.bus.mode == "peer"
+        assert list(node.bus.connect) == listens[:i]
+        assert node.argv[node.argv.index("--name") + 1] == node.spec.name
+    assert plan.endpoint == listens[0]
+
+
+def test_router_plan_makes_every_service_a_client_of_one_router():
+    plan = plan_stack(HEARTBEAT_STACK, prefix="slipguard/t", router=True)
+    router, *clients = plan.nodes
+    assert (router.spec.name, router.bus.mode) == (ROUTER_NAME, "router")
+    assert plan.endpoint == router.bus.listen[0]
+    assert all(c.bus.mode == "client" and c.bus.connect == (plan.endpoint,) for c in clients)
+    assert all(c.bus.listen == () for c in clients)
+
+
+# -- the tools' pure parts -------------------------------------------------------------------
+def test_echo_lines_decode_reject_or_show_hex():
+    k = Keys()
+    frame = rest_frame(7, 123)
+    good = describe(k.frame("ff"), encode(frame), "application/msgpack", k.prefix)
+    assert good.startswith(f"{k.frame('ff')} BioTacFrame ") and '"seq":7' in good
+    bad = describe(k.frame("ff"), encode(frame)[:-4], "", k.prefix)
+    assert "REJECTED bad BioTacFrame message" in bad
+    raw = describe("slipguard/sim/other", b"\x01\xab", "", k.prefix)
+    assert raw == "slipguard/sim/other raw 2 B 01ab"
+    by_schema = describe("lab/x", encode(frame), "application/msgpack;BioTacFrame", k.prefix)
+    assert " BioTacFrame " in by_schema
+    assert absolute_key("sensor/*/frame", k.prefix) == "slipguard/sim/sensor/*/frame"
+    assert absolute_key("slipguard/lab/**", k.prefix) == "slipguard/lab/**"
+
+
+def test_status_table_shows_counters_and_missing_health():
+    h = Health(
+        service="sensor", pid=42, zid="z", mode="peer", stamp_ns=0, uptime_s=3.0,
+        received=10, rejected=2, published=5, late=1, dropped=0, errors=0, latency_n=10,
+        latency_p50_ms=0.25, latency_p90_ms=0.5, latency_p99_ms=1.5,
+        keys={"k": KeyCounters(received=10, rejected=2)},
+    )  # fmt: skip
+    text = format_status([("sensor", h), ("arm", "no health reply")], per_key=True)
+    header, sensor, arm, *notes = text.splitlines()
+    assert header.split()[:3] == ["service", "pid", "mode"]
+    assert sensor.split() == [
+        "sensor",
+        "42",
+        "peer",
+        "3",
+        "10",
+        "2",
+        "5",
+        "1",
+        "0",
+        "0",
+        "0.25",
+        "1.50",
+    ]
+    assert arm.split()[0] == "arm" and "arm: no health reply" in notes[-1]
+    assert any("recv 10 rej 2" in n for n in notes)
+
+
+# -- real processes ----------------------------------------------------------------------------
+@pytest.mark.parametrize("router", [False, True], ids=["peer-mesh", "router"])
+def test_up_starts_the_stack_tools_see_it_and_ctrl_c_stops_everything(tmp_path, router):
+    names = ["hb1", "hb2", "hb3"]
+    stack = write_stack(tmp_path / "stack.toml", heartbeat_rows(names))
+    up = Up("--stack", str(stack), "--rig", "t", *(["--router"] if router else []))
+    try:
+        up.wait_for(r"ready: ")
+        ep = up.wait_for(r"endpoint (tcp/\S+)")[1]
+        pids = up.child_pids()
+        expected = names + ([ROUTER_NAME] if router else [])
+        assert sorted(pids) == sorted(expected)
+
+        status = tool("status", "--connect", ep, "--rig", "t", "--expect", ",".join(expected))
+        assert status.returncode == 0, status.stdout + status.stderr
+        rows = {ln.split()[0]: ln.split() for ln in status.stdout.splitlines()[1:] if ln[:1] != " "}
+        assert sorted(rows) == sorted(expected)
+        assert all(rows[n][1] == str(pids[n]) for n in expected)  # pid column
+
+        echo = tool("echo", "sensor/hb2/frame", "--connect", ep, "--rig", "t", "--count", "3",
+                    "--timeout", "30", "--full")  # fmt: skip
+        assert echo.returncode == 0, echo.stderr
+        lines = echo.stdout.splitlines()
+        assert len(lines) == 3
+        assert all(ln.startswith("slipguard/t/sensor/hb2/frame BioTacFrame {") for ln in lines)
+        seqs = [msgspec.json.decode(ln.split(" ", 2)[2])["seq"] for ln in lines]
+        assert seqs == sorted(seqs) and len(set(seqs)) == 3
+    finally:
+        rc = up.finish(signal.SIGINT)
+    assert rc == 0, "\n".join(up.lines)
+    assert up.wait_for(r"stopped: ")[0]
+    assert all(gone(pid) for pid in pids.values()), "a service outlived the launcher"
+
+
+def test_a_service_that_dies_at_start_is_named_and_the_rest_are_stopped(tmp_path):
+    rows = heartbeat_rows(["hb1"]) + [
+        "[[service]]",
+        'name = "broken"',
+        'args = ["-c", "import sys; print(\'cannot open the rig\'); sys.exit(3)"]',
+        "bus_args = false",
+    ]
+    up = Up("--stack", str(write_stack(tmp_path / "s.toml", rows)))
+    rc = up.wait()
+    text = "\n".join(up.lines)
+    assert rc == 2, text
+    assert "broken exited with code 3 before it was ready: cannot open the rig" in text
+    assert all(gone(pid) for pid in up.child_pids().values())
+
+
+def test_a_service_without_a_token_times_out_with_its_name(tmp_path):
+    rows = heartbeat_rows(["hb1"]) + [
+        "[[service]]",
+        'name = "mute"',
+        'args = ["-c", "import time; time.sleep(120)"]',
+        "bus_args = false",
+    ]
+    (port,) = free_ports(1)
+    up = Up("--stack", str(write_stack(tmp_path / "s.toml", rows)), "--timeout", "4",
+            "--base-port", str(port), "--grace", "2")  # fmt: skip
+    rc = up.wait()
+    text = "\n".join(up.lines)
+    assert rc == 2, text
+    assert "no liveliness token from mute" in text
+    assert all(gone(pid) for pid in up.child_pids().values())
