@@ -7,7 +7,6 @@ import pybullet as p
 import pytest
 
 from slipguard.arm import pa10
-from slipguard.arm.geometry import quat_angle, quat_to_matrix
 from slipguard.arm.objects import CATALOGUE, TIP_FRICTION, WALL, ObjectError, get_spec, material
 from slipguard.arm.scene import BASE_POSITION
 from slipguard.arm.world import World, WorldError
@@ -19,6 +18,7 @@ from slipguard.constants import (
     TIP_RADIUS_M,
     TIP_STIFFNESS_N_PER_M,
 )
+from slipguard.geometry import quat_angle, quat_to_matrix
 from slipguard.messages import encode
 
 G = 9.81

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slipguard.arm.geometry import cross
 from slipguard.constants import PHYSICS_DT
+from slipguard.geometry import cross
 
 DEFAULT_NORMAL = np.array([0.0, 0.0, 1.0])  # into a pad (-z) contact, reported when untouched
 SKIN_SHEAR_STIFFNESS_N_PER_M = 2000.0  # BioTac skin over fluid: ~2 N/mm of tangential shear

@@ -16,8 +16,8 @@ import tempfile
 import numpy as np
 import pybullet as p
 
-from slipguard.arm.geometry import quat_angle
 from slipguard.arm.pa10 import JOINT_LIMITS, N_JOINTS, TIP_LINK, pa10_urdf
+from slipguard.geometry import quat_angle
 
 IK_ITERATIONS = 20  # pybullet's internal refinement steps per call
 IK_THRESHOLD_M = 1e-9  # position residual at which pybullet stops refining

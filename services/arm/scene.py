@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
-from slipguard.arm.geometry import quat_from_matrix, rot_y
 from slipguard.arm.objects import TABLE, WALL, ObjectSpec
 from slipguard.constants import TIP_RADIUS_M
+from slipguard.geometry import quat_from_matrix, rot_y
 
 BASE_POSITION = np.array([0.0, 0.0, -0.30])
 TABLE_NEAR_X, TABLE_FAR_X, TABLE_HALF_Y, TABLE_THICKNESS = 0.30, 1.30, 0.60, 0.05

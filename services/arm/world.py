@@ -21,11 +21,11 @@ import pybullet as p
 from slipguard.arm import scene as sc
 from slipguard.arm.contact import STATIC, Kinematics, Patch, SkinFriction, patches, reduce_patches
 from slipguard.arm.frame import FrameRecorder, arm_state
-from slipguard.arm.geometry import quat_from_rotvec, quat_multiply
 from slipguard.arm.ik import IkSolver, load_arm
 from slipguard.arm.objects import TABLE, TIP_FRICTION, WALL, ObjectSpec, get_spec, material
 from slipguard.arm.pa10 import N_JOINTS, TIP_LINK
 from slipguard.constants import FRAME_DT, PHYSICS_DT, SUBSTEPS, TIP_STIFFNESS_N_PER_M
+from slipguard.geometry import quat_from_rotvec, quat_multiply
 from slipguard.messages import ArmState, ContactState
 
 GRAVITY = 9.81

@@ -23,6 +23,7 @@ from slipguard.constants import (
 )
 from slipguard.controller.normal import contact_normal
 from slipguard.controller.survey import SurveyController, SurveyGains
+from slipguard.geometry import quat_to_matrix
 
 
 class Phase(IntEnum):
@@ -59,18 +60,6 @@ class ProcedurePlan:
             raise ValueError(f"survey speed {self.survey_speed} m/s exceeds {SURVEY_SPEED_MAX}")
         if self.target_pdc <= 0:
             raise ValueError(f"target pressure must be positive, got {self.target_pdc}")
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (x, y, z, w), pybullet order."""
-    x, y, z, w = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def tangent_direction(normal: np.ndarray, angle: float) -> np.ndarray:

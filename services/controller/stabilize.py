@@ -23,7 +23,7 @@ from slipguard.constants import (
     X_PDC,
 )
 from slipguard.controller.normal import contact_normal
-from slipguard.controller.procedures import quat_to_matrix
+from slipguard.geometry import quat_to_matrix
 from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction
 from slipguard.messages import VelocityCommand as Cmd
 
