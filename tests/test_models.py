@@ -201,7 +201,7 @@ def test_default_config_plans_forests_and_spectral_at_five_horizons(data):
         for prefix in ("delta-forest", "complex_delta-forest", "band_energy-spectral"):
             assert f"{prefix}-t{tau:02d}-S2" in names
     forest = next(j for j in jobs if j.classifier == "forest")
-    assert forest.classifier_params == train.SERVING_FOREST
+    assert forest.classifier_params == {}  # the size-bounded FOREST_DEFAULTS
 
 
 def test_s3_config_plans_one_model_per_held_out_object(data):

@@ -6,7 +6,7 @@
   p99 latency and the speed-up (ratio of medians).
 - `slipguard bench forest-size`: S3 F-score (mean over held-out objects) against model size and
   latency for forest size limits (trees, max_leaf_nodes, min_samples_leaf, max_depth), the
-  table behind `train.SERVING_FOREST`. Each structural setting is fitted once with 200 trees
+  table behind `classifiers.FOREST_DEFAULTS`. Each structural setting is fitted once with 200 trees
   per held-out object; its 50- and 100-tree rows are the first trees of that forest (no
   bootstrap, so a prefix of the trees is itself a forest of that size).
 """
@@ -26,6 +26,7 @@ from sklearn.ensemble import RandomForestClassifier
 from tqdm import tqdm
 
 from slipguard.features import make_feature
+from slipguard.predictor.classifiers import FOREST_DEFAULTS
 from slipguard.predictor.export import (
     ModelJob,
     TrainingData,
@@ -37,10 +38,10 @@ from slipguard.predictor.export import (
 )
 from slipguard.predictor.models import ModelCard
 from slipguard.predictor.runtime import BoundSession, SlipModel, StreamingPredictor, open_session
-from slipguard.predictor.train import HORIZONS, SERVING_FOREST
+from slipguard.predictor.train import HORIZONS
 
 SIZE_GRID: tuple[dict[str, Any], ...] = (
-    {},  # the unconstrained reference (classifiers.FOREST_DEFAULTS)
+    {"max_leaf_nodes": None},  # the unconstrained reference
     {"max_leaf_nodes": 128},
     {"max_leaf_nodes": 256},
     {"max_leaf_nodes": 512},
@@ -156,7 +157,7 @@ def bench_predict(
     per visited node, so latency then grows with trees x depth rather than with file size.
     """
     feat = make_feature(feature)
-    params = {**SERVING_FOREST, **(params or {})}
+    params = dict(params or {})
     cards, models, forests = [], [], []
     for tau in tqdm(horizons, desc="train", unit="model", disable=not progress):
         job = ModelJob(model_name(f"{feature}-forest", tau, "S2"), feat, "forest", params, tau)
@@ -415,7 +416,7 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     pp.add_argument(
         "--max-leaf-nodes",
         type=int,
-        help=f"leaves per tree (default {SERVING_FOREST['max_leaf_nodes']}; 0: unbounded)",
+        help=f"leaves per tree (default {FOREST_DEFAULTS['max_leaf_nodes']}; 0: unbounded)",
     )
     pp.add_argument("--frames", type=int, default=3000, help="frames timed for ONNX")
     pp.add_argument("--sklearn-frames", type=int, default=300, help="frames timed for sklearn")

@@ -22,13 +22,16 @@ from slipguard.predictor.spectral import SpectralSlipClassifier
 
 CLASSIFIERS = ("forest", "svm", "spectral")
 
+# The original code's forest (200 trees, no bootstrap) with at most 256 leaves per tree: a
+# product decision measured by `slipguard bench forest-size` (S3 F-score within 0.005 of the
+# unconstrained forest at 3.3 MB instead of 24-65 MB; README "Forest size").
 FOREST_DEFAULTS: dict[str, Any] = {
     "n_estimators": 200,
     "bootstrap": False,
     "max_features": "sqrt",
     "max_depth": None,
     "min_samples_leaf": 1,
-    "max_leaf_nodes": None,
+    "max_leaf_nodes": 256,
 }
 SVM_DEFAULTS: dict[str, Any] = {"kernel": "linear", "C": 1.0}
 

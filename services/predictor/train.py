@@ -15,10 +15,10 @@ object)::
     horizons = [0, 10]
     strategy = "S3"
     objects = ["ball", "cup"]    # S1/S3 only: one model per object; omitted: every object
-    [models.params]              # classifier parameters over SERVING_FOREST
+    [models.params]              # classifier parameters over classifiers.FOREST_DEFAULTS
     n_estimators = 100
 
-Forest defaults for serving are `SERVING_FOREST` (size-bounded; see `bench forest-size`).
+Forest defaults are `classifiers.FOREST_DEFAULTS` (size-bounded; see `bench forest-size`).
 """
 
 from __future__ import annotations
@@ -32,18 +32,13 @@ import msgspec
 from msgspec import Meta
 
 from slipguard.config import ConfigError, load_config
+from slipguard.constants import HORIZONS_FRAMES
 from slipguard.features import make_feature
 from slipguard.predictor.classifiers import make_classifier
 from slipguard.predictor.export import ModelJob, TrainingData, model_name, train_to_registry
 from slipguard.predictor.models import ModelCard, Registry, check_name
 
-HORIZONS = (0, 5, 10, 15, 20)  # tau_f in frames (§3.5; 10 ms each)
-# Serving forest: 200 trees without bootstrap as the paper's code, leaves capped at 256 so that a
-# model has at most 200 * (2 * 256 - 1) = 102,200 nodes (3.3 MB of ONNX) whatever the dataset
-# size, against 0.3-1.65 M nodes (10-65 MB) unconstrained. Chosen from the S3 table of
-# `slipguard bench forest-size` (services/predictor/bench.py): S3 F-score within 0.005 of the
-# unconstrained forest (delta and complex_delta, tau 10, held-out ball/cup/measuring_stick).
-SERVING_FOREST: dict[str, Any] = {"n_estimators": 200, "bootstrap": False, "max_leaf_nodes": 256}
+HORIZONS = HORIZONS_FRAMES  # tau_f in frames (10 ms each)
 
 Horizon = Annotated[int, Meta(ge=0, le=1000)]
 
@@ -106,7 +101,7 @@ def plan_jobs(config: TrainConfig, objects: list[str]) -> list[ModelJob]:
             params = dict(spec.params)
         else:
             feature = make_feature(spec.feature, **spec.feature_params)
-            params = {**SERVING_FOREST, **spec.params}
+            params = dict(spec.params)
             make_classifier("forest", **params)  # parameter check
         targets: list[str | None] = [None]
         if spec.strategy != "S2":
