@@ -113,6 +113,7 @@ def _run_import(args: argparse.Namespace) -> int:
 # only when asked for, so that starting one service does not import every library.
 EXTERNAL = {
     "train": "slipguard.predictor.train",
+    "evaluate": "slipguard.predictor.evaluate",
     "bench": "slipguard.predictor.bench",
     "up": "slipguard.launcher",
     "status": "slipguard.ops",
