@@ -20,7 +20,7 @@ import msgspec
 from msgspec import Meta
 
 from slipguard.config import load_config
-from slipguard.constants import FRAME_DT, OBJECTS
+from slipguard.constants import FRAME_DT, HORIZONS_FRAMES, OBJECTS
 from slipguard.features import CHANNELS, Feature, make_feature
 from slipguard.predictor.classifiers import FOREST_DEFAULTS
 from slipguard.predictor.frames import STRATEGIES
@@ -35,16 +35,14 @@ FORMAT = 1
 FIG9_FEATURES = ("single", "delta", "complex", "complex_delta", "window", "chu")
 FIG10_FEATURES = ("single", "delta", "complex", "complex_delta")
 TABLE1_CHANNELS = ("E", "Pac", "Pdc", "Tac", "Tdc")  # Table 1 column order
-HORIZONS = (0, 5, 10, 15, 20)  # frames (§4.4)
+HORIZONS = HORIZONS_FRAMES  # frames (§4.4)
 SPECTRAL_FEATURE = "band_energy"  # the spectral classifier's own input (§2.4)
 # Evaluation-speed forest: FOREST_DEFAULTS but 50 trees instead of 200, a quarter of the work.
-# Measured on the 420-trial set (S3, tau 0, 7 objects): mean F-score 0.851 (50 trees) vs 0.840
-# (200) for single, 0.847 vs 0.842 for complex_delta; per object within 0.053.
 EVAL_N_ESTIMATORS = 50
 EVAL_TREES_NOTE = (
     "50 trees instead of 200 for evaluation speed (a quarter of the work); measured on the "
-    "420-trial set, S3, tau_f 0: mean F-score 0.851 vs 0.840 (single) and 0.847 vs 0.842 "
-    "(complex_delta) for 50 vs 200 trees, per object within 0.053"
+    "420-trial set with max_leaf_nodes 256, S3, tau_f 0, 7 objects: mean F-score 0.832 vs 0.840 "
+    "(single) and 0.850 vs 0.842 (complex_delta) for 50 vs 200 trees, per object within 0.04"
 )
 _TABULAR = ("single", "delta", "complex", "complex_delta", "window", "chu")
 

@@ -240,13 +240,17 @@ class StreamingPredictor:
         """Serve `model` too (its name must be new)."""
         if model.name in self.names:
             raise RegistryError(f"model {model.name!r} is already served")
-        key = feature_key(model)
-        group = self._groups.get(key)
-        if group is None:
-            group = self._groups[key] = _Group(model.feature)
+        group = self._group_for(model)
         bound = model.bind(group.x)
         group.members.append((model.name, bound))
         self._order.append((model.name, group, bound))
+
+    def _group_for(self, model: SlipModel) -> _Group:
+        """The streamer group of the model's feature card (created if new)."""
+        key = feature_key(model)
+        if key not in self._groups:
+            self._groups[key] = _Group(model.feature)
+        return self._groups[key]
 
     def replace(self, model: SlipModel) -> None:
         """Serve `model` in place of the served model of the same name, at the same position.
@@ -257,10 +261,7 @@ class StreamingPredictor:
         names = self.names
         if model.name not in names:
             raise RegistryError(f"model {model.name!r} is not served; served: {names}")
-        key = feature_key(model)
-        group = self._groups.get(key)
-        if group is None:
-            group = self._groups[key] = _Group(model.feature)
+        group = self._group_for(model)
         bound = model.bind(group.x)
         index = names.index(model.name)
         _, old_group, _ = self._order[index]
