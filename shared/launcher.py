@@ -411,14 +411,3 @@ def _run_up(args: argparse.Namespace) -> int:
     launcher = Launcher(plan, grace_s=args.grace)
     launcher.say(f"{len(stack.service)} services, {topology}, prefix {prefix}")
     return run_stack(launcher, args.timeout)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`python -m slipguard.launcher up ...` (the same as `slipguard up ...`)."""
-    from slipguard.bus.entry import standalone
-
-    return standalone([add_subcommand], argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

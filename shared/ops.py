@@ -233,14 +233,3 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--full", action="store_true", help="do not truncate lines")
     p.add_argument("--width", type=int, default=200, help="truncate lines to this many characters")
     p.set_defaults(run=_run_echo)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`python -m slipguard.ops status|echo ...` (the same as `slipguard status|echo ...`)."""
-    from slipguard.bus.entry import standalone
-
-    return standalone([add_subcommand], argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """`slipguard up`, `status` and `echo`: the stack table, the topologies, real processes.
 
-The launcher runs as its own process (`python -m slipguard.launcher up`), starting heartbeat
+The launcher runs as its own process (`python -m slipguard up`), starting heartbeat
 services; the tests talk to it the way an operator would: read its output, run the tools,
 press Ctrl-C (SIGINT), then check that every child is gone.
 """
@@ -52,7 +52,7 @@ class Up:
     """A running `slipguard up` process and the lines it printed so far."""
 
     def __init__(self, *args: str) -> None:
-        cmd = [PY, "-m", "slipguard.launcher", "up", *args]
+        cmd = [PY, "-m", "slipguard", "up", *args]
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
         )
@@ -107,7 +107,7 @@ def gone(pid: int, timeout: float = 10.0) -> bool:
 
 
 def tool(*args: str) -> subprocess.CompletedProcess:
-    cmd = [PY, "-m", "slipguard.ops", *args]
+    cmd = [PY, "-m", "slipguard", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=WAIT_S)
 
 
