@@ -118,6 +118,10 @@ EXTERNAL = {
     "up": "slipguard.launcher",
     "status": "slipguard.ops",
     "echo": "slipguard.ops",
+    "sensor": "slipguard.sensor.service",
+    "predictor": "slipguard.predictor.service",
+    "controller": "slipguard.controller.service",
+    "arm": "slipguard.arm.service",
 }
 
 

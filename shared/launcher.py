@@ -97,6 +97,19 @@ HEARTBEAT_STACK = Stack(
 BUILTIN_STACKS = {"slipguard": SLIPGUARD_STACK, "heartbeat": HEARTBEAT_STACK}
 
 
+def slipguard_stack(
+    config: Path | None = None, clock: str | None = None, registry: Path | None = None
+) -> Stack:
+    """The slipguard stack with a stack config file, clock and model registry passed on."""
+    common = ["--config", str(config)] if config else []
+    common += ["--clock", clock] if clock else []
+    rows = []
+    for s in SLIPGUARD_STACK.service:
+        extra = ["--registry", str(registry)] if registry and s.name == "predictor" else []
+        rows.append(msgspec.structs.replace(s, args=[*s.args, *common, *extra]))
+    return Stack(rows)
+
+
 def load_stack(spec: str | Path) -> Stack:
     """A built-in stack by name, or a TOML file of `[[service]]` tables."""
     if str(spec) in BUILTIN_STACKS:
@@ -376,6 +389,9 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         "tables with name, args, command, bus_args, env (default slipguard)",
     )
     p.add_argument("--router", action="store_true", help="one router, services as its clients")
+    p.add_argument("--config", type=Path, help="slipguard stack: stack config file (TOML)")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), help="slipguard stack: clock")
+    p.add_argument("--registry", type=Path, help="slipguard stack: the predictor's model registry")
     p.add_argument("--only", help="comma-separated subset of the stack's services to start")
     p.add_argument("--rig", default="sim", help="rig name; the prefix is slipguard/<rig>")
     p.add_argument("--prefix", help="key prefix (default slipguard/<rig>)")
@@ -398,7 +414,10 @@ def _select(stack: Stack, only: str | None) -> Stack:
 
 
 def _run_up(args: argparse.Namespace) -> int:
-    stack = _select(load_stack(args.stack), args.only)
+    stack = load_stack(args.stack)
+    if args.stack == "slipguard":
+        stack = slipguard_stack(args.config, args.clock, args.registry)
+    stack = _select(stack, args.only)
     prefix = args.prefix or prefix_for(args.rig)
     plan = plan_stack(
         stack, prefix=prefix, router=args.router, host=args.host, base_port=args.base_port

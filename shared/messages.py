@@ -15,7 +15,15 @@ import msgspec
 import numpy as np
 from msgspec import Meta
 
-from slipguard.constants import ADC_MAX, FEATURE_SIZE, N_ELECTRODES, PAC_PER_FRAME, SUBSTEPS
+from slipguard.constants import (
+    ADC_MAX,
+    FEATURE_SIZE,
+    N_ELECTRODES,
+    NO_SLIP_END_S,
+    PAC_PER_FRAME,
+    SUBSTEPS,
+    TRIAL_MAX_S,
+)
 
 SCHEMA_VERSION = 1
 
@@ -145,6 +153,46 @@ class SlipPrediction(_Message, frozen=True, kw_only=True):
     probability: Annotated[float, Meta(ge=0.0, le=1.0)]
     slip: bool
     latency_ns: Annotated[int, Meta(ge=0)] = 0  # frame received -> prediction published
+
+
+class TrialSpec(_Message, frozen=True, kw_only=True):
+    """One stabilization trial, sent to every service before it starts (§3.6, §3.7).
+
+    The arm builds the scenario, the sensor seeds its model, the controller follows `model`
+    with eq. (11) after the exit velocity; the same spec in-process gives the same trial.
+    """
+
+    trial: Seq  # index within a campaign (also names the trial in results)
+    scenario: str = "plane"  # "plane" (§3.6) or "partner" (§3.7)
+    object: str
+    seed: Seq
+    model: str  # the prediction stream the controller follows
+    exit_velocity: Vec3  # m/s, world frame, applied after contact until slip is predicted
+    delta: Annotated[float, Meta(gt=0.0)] = 0.02  # m/s along N while slip (eq. 11)
+    ramp: Annotated[float, Meta(ge=0.0)] = 0.0  # m/s^2, the ramped delta(t) of §4.6
+    pin_factor: Annotated[float, Meta(gt=0.0)] = 3.0  # pinning force / hold force
+    no_slip_end_s: Annotated[float, Meta(gt=0.0)] = NO_SLIP_END_S
+    trial_max_s: Annotated[float, Meta(gt=0.0)] = TRIAL_MAX_S
+    max_frames: Annotated[int, Meta(ge=1)] = 2000
+
+
+class TrialResult(_Message, frozen=True, kw_only=True):
+    """How a trial ended, published by the arm (ground truth of the simulation)."""
+
+    trial: Seq
+    object: str
+    model: str
+    frames: Seq  # frames stepped
+    dropped: bool  # the object fell from where it was held (failure, §3.6)
+    end: str  # "done" (the controller's §3.6 rules), "max_frames", or "aborted: <why>"
+    pinned_force: Annotated[float, Meta(ge=0.0)] = 0.0  # N at the start of the hold
+
+
+class ModelSwap(_Message, frozen=True, kw_only=True):
+    """Payload of a swap query: a model card (JSON bytes) and its ONNX bytes."""
+
+    card: bytes
+    onnx: bytes
 
 
 M = TypeVar("M", bound=_Message)

@@ -108,6 +108,8 @@ def format_status(rows: list[tuple[str, object]], *, per_key: bool = False) -> s
                         f"  {name} {key}: recv {c.received} rej {c.rejected} pub {c.published} "
                         f"late {c.late} drop {c.dropped} err {c.errors}"
                     )
+            if h.state:
+                notes.append(f"  {name}: " + ", ".join(f"{k} {v}" for k, v in h.state.items()))
             if h.last_error:
                 notes.append(f"  {name} last error: {h.last_error}")
         else:

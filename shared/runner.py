@@ -13,16 +13,20 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from slipguard.constants import FRAME_DT
+from slipguard.controller.stabilize import idle_command
 from slipguard.messages import (
     ArmState,
     BioTacFrame,
     SensorBaseline,
     SlipPrediction,
+    TrialResult,
+    TrialSpec,
     VelocityCommand,
 )
 
 
 class PredictorLike(Protocol):
+    def reset(self) -> None: ...
     def on_baseline(self, baseline: SensorBaseline) -> None: ...
     def on_frame(self, frame: BioTacFrame) -> list[SlipPrediction]: ...
 
@@ -36,6 +40,7 @@ class Trace:
     predictions: list[SlipPrediction] = field(default_factory=list)
     commands: list[VelocityCommand] = field(default_factory=list)
     baseline: SensorBaseline | None = None
+    result: TrialResult | None = None
 
 
 def run_loop(arm, sensor, predictor: PredictorLike, controller, max_frames: int) -> Trace:
@@ -57,10 +62,39 @@ def run_loop(arm, sensor, predictor: PredictorLike, controller, max_frames: int)
             for pred in predictor.on_frame(msg):
                 trace.predictions.append(pred)
                 cmd = controller.on_prediction(pred, now_ns=int(seq * FRAME_DT * 1e9)) or cmd
-        cmd = cmd or VelocityCommand(seq=seq, stamp_ns=contact.stamp_ns, linear=[0.0] * 3,
-                                     mode="idle")  # fmt: skip
+        cmd = cmd or idle_command(seq, contact.stamp_ns)
         trace.commands.append(cmd)
-        if controller.mode == "done":
+        if cmd.mode == "done":
             break
         state, contact = arm.on_command(cmd)
+    return trace
+
+
+def trial_result(spec: TrialSpec, arm, frames: int, end: str) -> TrialResult:
+    """How a trial ended, from the arm core's ground truth."""
+    return TrialResult(
+        trial=spec.trial,
+        object=spec.object,
+        model=spec.model,
+        frames=frames,
+        dropped=arm.dropped,
+        end=end,
+        pinned_force=float(getattr(arm, "pinned_force", 0.0)),
+    )
+
+
+def run_trial(spec: TrialSpec, predictor: PredictorLike, *, sensor_seed: int = 0) -> Trace:
+    """One trial of `spec` in-process: the cores every service builds, composed directly."""
+    from slipguard.trials import arm_core, controller_core, sensor_core
+
+    predictor.reset()
+    arm = arm_core(spec)
+    try:
+        trace = run_loop(
+            arm, sensor_core(spec, sensor_seed), predictor, controller_core(spec), spec.max_frames
+        )
+        end = "done" if trace.commands and trace.commands[-1].mode == "done" else "max_frames"
+        trace.result = trial_result(spec, arm, len(trace.commands), end)
+    finally:
+        arm.close()
     return trace

@@ -30,6 +30,11 @@ from slipguard.messages import VelocityCommand as Cmd
 MODES = ("waiting", "exit", "stabilize", "done", "safe")
 
 
+def idle_command(seq: int, stamp_ns: int) -> Cmd:
+    """The command for a frame no prediction answers (before the sensor's baseline): hold."""
+    return Cmd(seq=seq, stamp_ns=stamp_ns, linear=[0.0, 0.0, 0.0], mode="idle")
+
+
 @dataclass(frozen=True)
 class StabilizerConfig:
     """Parameters of the stabilization law and its safety limits."""
@@ -88,6 +93,11 @@ class Stabilizer:
 
     def on_predictor_alive(self, alive: bool) -> None:
         self._predictor_alive = alive
+
+    @property
+    def predictor_alive(self) -> bool:
+        """Is the predictor's liveliness token present (as last reported)?"""
+        return self._predictor_alive
 
     # --- outputs ----------------------------------------------------------------------------
     def on_prediction(self, pred: SlipPrediction, now_ns: int) -> Cmd | None:

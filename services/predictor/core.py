@@ -33,6 +33,11 @@ class PredictorCore:
     def cards(self) -> dict[str, ModelCard]:
         return {name: self._models[name].card for name in self.names}
 
+    def reset(self) -> None:
+        """A new trial: forget the baseline (no predictions until the next one) and history."""
+        self.baseline = None
+        self._stream.reset()
+
     def on_baseline(self, baseline: SensorBaseline) -> None:
         """A new baseline starts a new trial: the features' history restarts (§2.3)."""
         self.baseline = np.asarray(baseline.values, float)

@@ -14,28 +14,44 @@ from slipguard.sensor.biotac import BioTacModel
 REST_FRAMES = 20
 
 
-class SimSensorCore:
-    """ContactState -> BioTacFrame (+ the SensorBaseline once the rest frames are in)."""
+class RestTare:
+    """Averages the first `rest_frames` frames into the SensorBaseline (taring, eq. 2)."""
 
-    def __init__(self, model: BioTacModel, rest_frames: int = REST_FRAMES) -> None:
+    def __init__(self, rest_frames: int = REST_FRAMES) -> None:
         if rest_frames < 1:
             raise ValueError(f"rest_frames must be >= 1, got {rest_frames}")
-        self.model = model
         self.rest_frames = rest_frames
         self.baseline: SensorBaseline | None = None
         self._rest: list[np.ndarray] = []
 
+    def push(self, frame: BioTacFrame) -> SensorBaseline | None:
+        """The baseline once this frame completes the rest window, else None."""
+        if self.baseline is not None:
+            return None
+        self._rest.append(frame.vector())
+        if len(self._rest) < self.rest_frames:
+            return None
+        self.baseline = SensorBaseline(
+            stamp_ns=frame.stamp_ns,
+            sensor_id=frame.sensor_id,
+            values=np.mean(self._rest, axis=0).tolist(),
+            frames=self.rest_frames,
+        )
+        return self.baseline
+
+
+class SimSensorCore:
+    """ContactState -> BioTacFrame (+ the SensorBaseline once the rest frames are in)."""
+
+    def __init__(self, model: BioTacModel, rest_frames: int = REST_FRAMES) -> None:
+        self.model = model
+        self.tare = RestTare(rest_frames)
+
+    @property
+    def baseline(self) -> SensorBaseline | None:
+        return self.tare.baseline
+
     def on_contact(self, contact: ContactState) -> list[BioTacFrame | SensorBaseline]:
         frame = self.model.frame(contact)
-        out: list[BioTacFrame | SensorBaseline] = [frame]
-        if self.baseline is None:
-            self._rest.append(frame.vector())
-            if len(self._rest) == self.rest_frames:
-                self.baseline = SensorBaseline(
-                    stamp_ns=frame.stamp_ns,
-                    sensor_id=frame.sensor_id,
-                    values=np.mean(self._rest, axis=0).tolist(),
-                    frames=self.rest_frames,
-                )
-                out.append(self.baseline)
-        return out
+        baseline = self.tare.push(frame)
+        return [frame] if baseline is None else [frame, baseline]

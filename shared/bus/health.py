@@ -49,6 +49,7 @@ class Health(_Message, frozen=True, kw_only=True):
     latency_p99_ms: float
     keys: dict[str, KeyCounters] = msgspec.field(default_factory=dict)
     last_error: str = ""
+    state: dict[str, str] = msgspec.field(default_factory=dict)  # the service's own, e.g. mode
 
 
 _FIELDS = KeyCounters.__struct_fields__

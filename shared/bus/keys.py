@@ -75,11 +75,10 @@ class Keys:
         """Simulated contact ground truth over the frame's substeps (ContactState)."""
         return self._k("arm", "contact")
 
-    def slip(self, finger: str, model: str) -> str:
-        """Slip predictions of one model for one finger."""
-        return self._k(
-            "predictor", check_chunk("finger", finger), "slip", check_chunk("model", model)
-        )
+    def slip(self, finger: str, model: str | None = None) -> str:
+        """Slip predictions of one model for one finger; every model's when `model` is None."""
+        name = "*" if model is None else check_chunk("model", model)
+        return self._k("predictor", check_chunk("finger", finger), "slip", name)
 
     def cmd(self, finger: str) -> str:
         """Task-space velocity commands for the arm (VelocityCommand)."""
@@ -90,6 +89,14 @@ class Keys:
         if name is None:
             return self._k("predictor", "models")
         return self._k("predictor", "models", check_chunk("model", name))
+
+    def trial(self, service: str) -> str:
+        """A service's trial queryable: a TrialSpec in, the service reset for it."""
+        return self._k(check_chunk("service", service), "trial")
+
+    def trial_result(self) -> str:
+        """How each trial ended, from the arm (TrialResult)."""
+        return self._k("arm", "result")
 
     def health(self, service: str | None = None) -> str:
         """A service's health queryable; all of them when `service` is None."""
@@ -127,6 +134,7 @@ STREAM_TYPES: tuple[tuple[str, str], ...] = (
     ("sensor/*/baseline", "SensorBaseline"),
     ("arm/state", "ArmState"),
     ("arm/contact", "ContactState"),
+    ("arm/result", "TrialResult"),
     ("predictor/*/slip/*", "SlipPrediction"),
     ("controller/*/cmd", "VelocityCommand"),
     ("*/health", "Health"),

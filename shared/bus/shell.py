@@ -192,6 +192,8 @@ class ServiceShell:
         self._stopping = False  # a plain flag: safe to set from a signal handler
         self._restore_signals: Callable[[], None] = _nothing
         self._started = time.monotonic()
+        self.state: dict[str, str] = {}  # what the service wants `status` to show (mode, trial)
+        self.received_ns = 0  # perf_counter_ns receipt time of the message being handled
 
     # -- session ---------------------------------------------------------------------------
     def open(self) -> ServiceShell:
@@ -291,6 +293,7 @@ class ServiceShell:
             self._warn(key, "rejected", f"rejected payload on {concrete}: {err}")
             return
         self.counters.add(key, "received")
+        self.received_ns = received_ns
         self._call(key, handler, *((concrete, message) if pass_key else (message,)))
         latency = time.perf_counter_ns() - received_ns
         self.counters.latency(latency)
@@ -308,14 +311,24 @@ class ServiceShell:
             return None
 
     def publish(self, key: str, message: msgspec.Struct, *, express: bool = True) -> None:
-        """Encode and put `message` on `key` (publisher declared once per key)."""
+        """Encode and put `message` on `key` (publisher declared once per key).
+
+        Congestion control is BLOCK: zenoh's default (DROP) silently drops a sample when the
+        link's small data queue is full, which four predictions put out at once can do; a
+        100 Hz loop of small messages never blocks for long, and no frame may go missing.
+        """
         pub = self._publishers.get(key)
         if pub is None:
             with self._pub_lock:
                 pub = self._publishers.get(key)
                 if pub is None:
                     enc = zenoh.Encoding(MSGPACK).with_schema(type(message).__name__)
-                    pub = self.session.declare_publisher(key, encoding=enc, express=express)
+                    pub = self.session.declare_publisher(
+                        key,
+                        encoding=enc,
+                        express=express,
+                        congestion_control=zenoh.CongestionControl.BLOCK,
+                    )
                     self._publishers[key] = pub
         pub.put(encode(message))
         self.counters.add(key, "published")
@@ -439,6 +452,7 @@ class ServiceShell:
             latency_p99_ms=p99,
             keys=keys,
             last_error=self.counters.last_error[:300],
+            state=dict(self.state),
             **totals,
         )
 

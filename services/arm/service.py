@@ -1,0 +1,162 @@
+"""`slipguard arm`: the pybullet stand-in of the PA-10 as a service (issue 4, paper §3.6-3.7).
+
+A trial starts with a TrialSpec query on `<prefix>/arm/trial` (after the other services were
+reset for it). Then, per frame k, the arm publishes ArmState(k) and the simulated contact
+ContactState(k) and steps to k+1 under the command for frame k:
+- lockstep: once VelocityCommand(k) has arrived, as fast as the loop allows (deterministic);
+- realtime: every 10 ms of wall clock with the newest command (a command older than
+  `hold_frames` frames is replaced by zero velocity; late commands are counted).
+It publishes a TrialResult (dropped or not) on `<prefix>/arm/result` when the controller's
+command says "done", at `max_frames`, or when it aborts (no command within the timeout).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+
+import msgspec
+import numpy as np
+
+from slipguard.bus.shell import QueryRequest, ServiceShell
+from slipguard.constants import FRAME_DT
+from slipguard.messages import (
+    ArmState,
+    ContactState,
+    TrialResult,
+    TrialSpec,
+    VelocityCommand,
+    decode,
+)
+from slipguard.runner import trial_result
+from slipguard.service import add_service_parser, run_service, service_main, stack_config
+from slipguard.stack_config import StackConfig
+from slipguard.trials import arm_core
+
+log = logging.getLogger("slipguard.arm")
+ZERO = VelocityCommand(seq=0, stamp_ns=0, linear=[0.0, 0.0, 0.0], mode="hold")
+
+
+class ArmService:
+    """The arm's shell: trials in, frames of arm state and contact out, one step per command."""
+
+    def __init__(self, shell: ServiceShell, config: StackConfig) -> None:
+        self.shell, self.config = shell, config
+        self.realtime = config.clock == "realtime"
+        keys, finger = shell.keys, config.arm.finger
+        self.key_state, self.key_contact = keys.arm_state(), keys.arm_contact()
+        self.key_result, self.key_cmd = keys.trial_result(), keys.cmd(finger)
+        self.core = None
+        self.spec: TrialSpec | None = None
+        self.pending = 0  # the frame whose command we wait for
+        self.latest: VelocityCommand | None = None  # real time: newest command received
+        self.waiting_since = 0.0
+        self.latency_ns: list[int] = []  # real time: frame stamp -> command received
+        self.results: list[TrialResult] = []
+        shell.subscribe(self.key_cmd, VelocityCommand, self.on_command, capacity=None)
+        shell.queryable(keys.trial("arm"), self.on_trial)
+        shell.every(FRAME_DT if self.realtime else 0.25, self.on_tick, name="arm/tick")
+        shell.state.update(trial="-", frame="-")
+
+    # --- trials -------------------------------------------------------------------------------
+    def on_trial(self, req: QueryRequest) -> TrialSpec:
+        """Build the trial's scenario and publish its frame 0; replies with the spec."""
+        if req.payload is None:
+            raise ValueError("a trial query needs a TrialSpec payload")
+        spec = decode(TrialSpec, req.payload)
+        if self.core is not None:
+            self.finish("aborted: a new trial started")
+        self.core, self.spec, self.latest = arm_core(spec), spec, None
+        self.shell.state.update(trial=str(spec.trial), object=spec.object, model=spec.model)
+        log.info("trial %d: %s %s, model %s", spec.trial, spec.scenario, spec.object, spec.model)
+        self.publish(*self.core.start())
+        return spec
+
+    def finish(self, end: str) -> None:
+        """Publish how the trial ended and free the world."""
+        core, spec = self.core, self.spec
+        if core is None or spec is None:
+            return
+        result = trial_result(spec, core, self.pending + 1, end)
+        core.close()
+        self.core = None
+        self.results.append(result)
+        self.shell.publish(self.key_result, result)
+        self.shell.state.update(last_result=f"trial {spec.trial} {end}, dropped {result.dropped}")
+        log.info("trial %d ended (%s) after %d frames: dropped %s",
+                 spec.trial, end, result.frames, result.dropped)  # fmt: skip
+
+    # --- frames -------------------------------------------------------------------------------
+    def publish(self, state: ArmState, contact: ContactState) -> None:
+        if self.realtime:  # a real arm stamps with the wall clock; lockstep keeps sim time
+            now = time.time_ns()
+            state = msgspec.structs.replace(state, stamp_ns=now)
+            contact = msgspec.structs.replace(contact, stamp_ns=now)
+        self.pending = state.seq
+        self.waiting_since = time.monotonic()
+        self.shell.publish(self.key_state, state)
+        self.shell.publish(self.key_contact, contact)
+        self.shell.state["frame"] = str(state.seq)
+
+    def on_command(self, cmd: VelocityCommand) -> None:
+        if self.core is None or self.spec is None:
+            return
+        if self.realtime:
+            self.latency_ns.append(time.time_ns() - cmd.stamp_ns)
+            if self.latest is None or cmd.seq >= self.latest.seq:
+                self.latest = cmd
+            if cmd.mode == "done":
+                self.finish("done")
+            return
+        if cmd.seq != self.pending:
+            self.shell.count_late(self.key_cmd)  # an answer to a frame already stepped
+            return
+        self.step(cmd)
+
+    def step(self, cmd: VelocityCommand) -> None:
+        """Close frame `pending` with `cmd`: end the trial or publish the next frame."""
+        if cmd.mode == "done":
+            self.finish("done")
+        elif self.pending + 1 >= self.spec.max_frames:
+            self.finish("max_frames")
+        else:
+            self.publish(*self.core.on_command(cmd))
+
+    def on_tick(self) -> None:
+        if self.core is None:
+            return
+        if not self.realtime:
+            waited = time.monotonic() - self.waiting_since
+            if waited > self.config.arm.command_timeout_s:
+                self.finish(f"aborted: no command for frame {self.pending} in {waited:.1f} s")
+            return
+        cmd = self.latest
+        if cmd is None or cmd.seq != self.pending:
+            self.shell.count_late(self.key_cmd)
+        if cmd is None or self.pending - cmd.seq > self.config.arm.hold_frames:
+            cmd = msgspec.structs.replace(ZERO, seq=self.pending)
+        self.step(cmd)
+
+    def close(self) -> None:
+        if self.core is not None:
+            self.finish("aborted: the arm service stopped")
+
+    def latency_ms(self) -> np.ndarray:
+        """Real time: frame stamp -> command received at the arm, ms."""
+        return np.asarray(self.latency_ns, float) / 1e6
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard arm`."""
+    p = add_service_parser(
+        sub,
+        "arm",
+        help="run the simulated PA-10 arm (pybullet) as a service",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.set_defaults(run=lambda args: run_service(args, stack_config(args, "arm"), ArmService))
+
+
+if __name__ == "__main__":
+    raise SystemExit(service_main(add_subcommand))

@@ -1,0 +1,240 @@
+"""`slipguard controller`: grip stabilization by eq. (11) as a service (issue 4, §3.6, §4.6).
+
+For every frame k it joins the arm state, the BioTac frame and the prediction of the trial's
+model for k, feeds them to the Stabilizer in the in-process runner's order (arm, frame,
+prediction; a baseline right after the frame it followed) and publishes VelocityCommand(k) on
+`<prefix>/controller/<finger>/cmd`. A frame that reached the controller before any baseline gets
+an idle command at once (the predictor cannot answer it either). The watchdog: no prediction
+for `stale_ms` (real time; `lockstep_stale_ms` in lockstep, where physics waits) or the
+predictor's liveliness token gone puts it in the stated safe mode ("safe" commands: hold still)
+and every frame is answered at once until predictions return.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from dataclasses import dataclass, field
+
+from slipguard.bus.shell import QueryRequest, ServiceShell
+from slipguard.controller.stabilize import Stabilizer, idle_command
+from slipguard.messages import (
+    ArmState,
+    BioTacFrame,
+    SensorBaseline,
+    SlipPrediction,
+    TrialSpec,
+    VelocityCommand,
+    decode,
+)
+from slipguard.service import add_service_parser, run_service, service_main, stack_config
+from slipguard.stack_config import StackConfig
+from slipguard.trials import controller_core
+
+log = logging.getLogger("slipguard.controller")
+
+
+@dataclass
+class _Frame:
+    frame: BioTacFrame
+    had_baseline: bool  # did a baseline reach us before this frame (then a prediction follows)
+    baselines: list[SensorBaseline] = field(default_factory=list)  # arrived right after it
+
+
+@dataclass
+class Join:
+    """What has arrived for each frame of the running trial, by seq."""
+
+    arm: dict[int, ArmState] = field(default_factory=dict)
+    frames: dict[int, _Frame] = field(default_factory=dict)
+    preds: dict[int, SlipPrediction] = field(default_factory=dict)
+    baselines_seen: int = 0
+    last_frame: int = -1
+    next_seq: int = 0  # the lowest frame not answered yet
+
+
+class ControllerService:
+    """The controller's shell around the Stabilizer."""
+
+    def __init__(self, shell: ServiceShell, config: StackConfig) -> None:
+        c = config.controller
+        self.shell, self.config = shell, c
+        self.realtime = config.clock == "realtime"
+        self.stale_ms = c.stale_ms if self.realtime else c.lockstep_stale_ms
+        keys, finger = shell.keys, c.finger
+        self.key_cmd = keys.cmd(finger)
+        self.ctl: Stabilizer | None = None
+        self.spec: TrialSpec | None = None
+        self.join = Join()
+        self.predictor_alive = True  # until the liveliness watch says otherwise
+        self.last_prediction_ns = 0
+        self.reactions_ms: list[float] = []  # last prediction (or token loss) -> safe command
+        cap = 8 if self.realtime else None
+        shell.subscribe(keys.arm_state(), ArmState, self.on_arm, capacity=cap)
+        shell.subscribe(keys.frame(finger), BioTacFrame, self.on_frame, capacity=cap)
+        shell.subscribe(keys.baseline(finger), SensorBaseline, self.on_baseline)
+        shell.subscribe(keys.slip(finger), SlipPrediction, self.on_prediction, capacity=cap)
+        shell.queryable(keys.trial("controller"), self.on_trial)
+        shell.watch_liveliness(c.predictor, self.on_predictor_alive)
+        shell.every(c.tick_ms / 1e3, self.on_tick, name="controller/watchdog")
+        shell.state.update(mode="-", trial="-")
+
+    # --- trials -------------------------------------------------------------------------------
+    def on_trial(self, req: QueryRequest) -> TrialSpec:
+        if req.payload is None:
+            raise ValueError("a trial query needs a TrialSpec payload")
+        spec = decode(TrialSpec, req.payload)
+        c = self.config
+        self.ctl = controller_core(
+            spec, max_pdc=c.max_pdc, max_speed=c.max_speed, stale_ms=self.stale_ms
+        )
+        self.ctl.on_predictor_alive(self.predictor_alive)
+        self.spec, self.join = spec, Join()
+        self.shell.state.update(trial=str(spec.trial), mode=self.ctl.mode, model=spec.model)
+        return spec
+
+    # --- inputs -------------------------------------------------------------------------------
+    def on_arm(self, state: ArmState) -> None:
+        if self.ctl is not None:
+            self.join.arm[state.seq] = state
+            self.advance()
+
+    def on_frame(self, frame: BioTacFrame) -> None:
+        if self.ctl is not None:
+            j = self.join
+            j.frames[frame.seq] = _Frame(frame, had_baseline=j.baselines_seen > 0)
+            j.last_frame = frame.seq
+            self.advance()
+
+    def on_baseline(self, baseline: SensorBaseline) -> None:
+        if self.ctl is None:
+            return
+        j = self.join
+        j.baselines_seen += 1
+        after = j.frames.get(j.last_frame)
+        if after is None:  # before any frame of the trial (or it was answered): apply now
+            self.ctl.on_baseline(baseline)
+        else:
+            after.baselines.append(baseline)
+        self.advance()
+
+    def on_prediction(self, pred: SlipPrediction) -> None:
+        if self.ctl is None or pred.model != self.ctl.config.model:
+            return
+        self.last_prediction_ns = time.monotonic_ns()
+        if pred.seq < self.join.next_seq:  # answered already (in safe mode): only a sign of life
+            self.ctl.on_prediction(pred, now_ns=self.last_prediction_ns)
+            return
+        self.join.preds[pred.seq] = pred
+        self.advance()
+
+    def on_predictor_alive(self, _service: str, alive: bool) -> None:
+        log.info("predictor %s", "is alive" if alive else "lost its liveliness token")
+        self.predictor_alive = alive
+        if self.ctl is not None:
+            self.ctl.on_predictor_alive(alive)
+            if not alive:
+                self.on_tick()
+
+    # --- the join -----------------------------------------------------------------------------
+    def advance(self) -> None:
+        """Answer every frame whose inputs are complete, in seq order."""
+        j = self.join
+        while self.ctl is not None:
+            seq = j.next_seq
+            arm, item = j.arm.get(seq), j.frames.get(seq)
+            if arm is None or item is None:
+                if self.realtime and self._skip_incomplete():
+                    continue
+                return
+            pred = j.preds.get(seq)
+            waiting = item.had_baseline and self.ctl.mode != "safe"
+            if pred is None and waiting:
+                if self.realtime and self._skip_incomplete():
+                    continue
+                return
+            self._answer(seq, arm, item, pred)
+
+    def _skip_incomplete(self) -> bool:
+        """Real time: give up on frame next_seq once a later frame is complete (count late)."""
+        j = self.join
+        later = [s for s in j.preds if s > j.next_seq and s in j.arm and s in j.frames]
+        if not later:
+            return False
+        for seq in range(j.next_seq, min(later)):
+            self._forget(seq)
+            self.shell.count_late(self.key_cmd)
+        j.next_seq = min(later)
+        return True
+
+    def _forget(self, seq: int) -> None:
+        j = self.join
+        j.arm.pop(seq, None)
+        j.preds.pop(seq, None)
+        item = j.frames.pop(seq, None)
+        for b in item.baselines if item else ():
+            self.ctl.on_baseline(b)
+
+    def _answer(self, seq: int, arm: ArmState, item: _Frame, pred: SlipPrediction | None) -> None:
+        ctl, frame = self.ctl, item.frame
+        ctl.on_arm(arm)
+        ctl.on_frame(frame)
+        self._forget(seq)
+        self.join.next_seq = seq + 1
+        if pred is not None:
+            cmd = ctl.on_prediction(pred, now_ns=time.monotonic_ns())
+        elif ctl.mode == "safe":
+            cmd = VelocityCommand(
+                seq=seq, stamp_ns=frame.stamp_ns, linear=[0.0, 0.0, 0.0], mode="safe"
+            )
+        else:
+            cmd = idle_command(seq, frame.stamp_ns)
+        self.publish(cmd)
+        if cmd.mode == "done":
+            log.info("trial %d done at frame %d", self.spec.trial, seq)
+            self.ctl = None
+
+    def publish(self, cmd: VelocityCommand) -> None:
+        self.shell.publish(self.key_cmd, cmd)
+        self.shell.state["mode"] = cmd.mode
+
+    # --- watchdog -----------------------------------------------------------------------------
+    def on_tick(self) -> None:
+        ctl = self.ctl
+        if ctl is None:
+            return
+        now = time.monotonic_ns()
+        cmd = ctl.on_tick(now)
+        if cmd is None:
+            return
+        since = self.last_prediction_ns if ctl.predictor_alive else now
+        reaction_ms = (now - since) / 1e6 if since else 0.0
+        self.reactions_ms.append(reaction_ms)
+        reason = "stale predictions" if ctl.predictor_alive else "predictor lost"
+        log.warning("safe mode (%s): %.1f ms after the last prediction", reason, reaction_ms)
+        self.shell.state["safe_reaction_ms"] = f"{reaction_ms:.1f}"
+        self.publish(cmd)
+        self.advance()  # frames waiting for a prediction are answered now (hold still)
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard controller`."""
+    p = add_service_parser(
+        sub,
+        "controller",
+        help="run the eq. (11) grip stabilizer as a service, with its watchdog",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument("--max-pdc", type=float, help="tared Pdc it never presses beyond")
+    p.add_argument("--stale-ms", type=float, help="real time: no prediction this long -> safe")
+    p.set_defaults(run=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    flags = {"max_pdc": args.max_pdc, "stale_ms": args.stale_ms}
+    return run_service(args, stack_config(args, "controller", **flags), ControllerService)
+
+
+if __name__ == "__main__":
+    raise SystemExit(service_main(add_subcommand))

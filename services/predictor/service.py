@@ -1,0 +1,103 @@
+"""`slipguard predictor`: slip predictions for every frame from the served ONNX models (issue 4).
+
+Each BioTac frame on `<prefix>/sensor/<finger>/frame` is tared with the sensor's baseline and
+pushed through every model (streamed features, §2.3; ONNX forests, one per horizon or feature);
+each model's answer goes out on `<prefix>/predictor/<finger>/slip/<model>` with the frame's seq
+and stamp and the latency from frame received to prediction published. Models are listed,
+inspected, swapped and rolled back through `<prefix>/predictor/models[/<name>]` between two
+frames. A TrialSpec on `<prefix>/predictor/trial` checks that the trial's model is served and
+forgets the last trial's baseline; at start the predictor asks the sensor for its baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+from msgspec.structs import replace
+
+from slipguard.bus.shell import QueryRequest, ServiceShell
+from slipguard.messages import BioTacFrame, MessageError, SensorBaseline, TrialSpec, decode
+from slipguard.predictor.core import PredictorCore
+from slipguard.predictor.model_service import ModelService
+from slipguard.predictor.runtime import load_registry
+from slipguard.service import add_service_parser, run_service, service_main, stack_config
+from slipguard.stack_config import StackConfig
+
+log = logging.getLogger("slipguard.predictor")
+BASELINE_QUERY_S = 0.5
+
+
+class PredictorService:
+    """The predictor's shell around PredictorCore."""
+
+    def __init__(self, shell: ServiceShell, config: StackConfig) -> None:
+        c = config.predictor
+        self.shell, self.finger = shell, c.finger
+        models = load_registry(Path(c.registry), c.models or None)
+        self.core = PredictorCore(models)
+        log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
+        keys = shell.keys
+        lockstep = config.clock == "lockstep"
+        shell.subscribe(
+            keys.frame(c.finger), BioTacFrame, self.on_frame, capacity=None if lockstep else 8
+        )
+        shell.subscribe(keys.baseline(c.finger), SensorBaseline, self.on_baseline)
+        shell.queryable(keys.trial("predictor"), self.on_trial)
+        ModelService(self.core).declare(shell)
+        self.ask_baseline()
+        shell.state["models"] = ",".join(self.core.names)
+
+    def ask_baseline(self) -> None:
+        """A (re)started predictor mid-trial: the sensor's current baseline, if it has one."""
+        key = self.shell.keys.baseline(self.finger)
+        for reply in self.shell.query(key, timeout=BASELINE_QUERY_S):
+            if reply.ok and reply.payload is not None:
+                try:
+                    self.on_baseline(decode(SensorBaseline, reply.payload))
+                except MessageError as err:
+                    log.warning("sensor baseline reply rejected: %s", err)
+
+    def on_trial(self, req: QueryRequest) -> TrialSpec:
+        if req.payload is None:
+            raise ValueError("a trial query needs a TrialSpec payload")
+        spec = decode(TrialSpec, req.payload)
+        if spec.model not in self.core.names:
+            raise LookupError(f"model {spec.model!r} is not served ({', '.join(self.core.names)})")
+        self.core.reset()
+        self.shell.state["trial"] = str(spec.trial)
+        return spec
+
+    def on_baseline(self, baseline: SensorBaseline) -> None:
+        self.core.on_baseline(baseline)
+
+    def on_frame(self, frame: BioTacFrame) -> None:
+        received = self.shell.received_ns
+        for pred in self.core.on_frame(frame):
+            latency = max(time.perf_counter_ns() - received, 0)
+            key = self.shell.keys.slip(self.finger, pred.model)
+            self.shell.publish(key, replace(pred, latency_ns=latency))
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard predictor`."""
+    p = add_service_parser(
+        sub,
+        "predictor",
+        help="serve slip predictions from ONNX models, with hot swap",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument("--registry", help="model registry directory (default runs/models)")
+    p.add_argument("--model", action="append", dest="models", help="serve only this, repeatable")
+    p.set_defaults(run=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    flags = {"registry": args.registry, "models": args.models}
+    return run_service(args, stack_config(args, "predictor", **flags), PredictorService)
+
+
+if __name__ == "__main__":
+    raise SystemExit(service_main(add_subcommand))

@@ -1,0 +1,137 @@
+"""`slipguard sensor`: BioTac frames on `<prefix>/sensor/<finger>/frame` (issue 4, DESIGN §4).
+
+Sources:
+- sim (default): each ContactState of the arm stand-in becomes one frame of the BioTac model;
+  a TrialSpec query on `<prefix>/sensor/trial` starts a trial's sensor (seeded noise).
+- replay: frames of a dataset trial, the real recordings or an .mcap file, at `rate_hz`
+  (100 by default, 0 = as fast as possible), optionally looping.
+Either way the first `rest_frames` frames are averaged into the rest baseline, published once
+on `<prefix>/sensor/<finger>/baseline` and answered there as a queryable (a restarted
+predictor asks for it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from slipguard.bus.shell import QueryRequest, ServiceShell
+from slipguard.messages import BioTacFrame, ContactState, SensorBaseline, TrialSpec, decode
+from slipguard.sensor.core import RestTare
+from slipguard.service import add_service_parser, run_service, service_main, stack_config
+from slipguard.stack_config import StackConfig
+from slipguard.trials import sensor_core
+
+log = logging.getLogger("slipguard.sensor")
+REPLAY_BATCH = 50  # frames published per loop pass when replaying as fast as possible
+
+
+class SensorService:
+    """The sensor's shell: contact (sim) or a file (replay) in, frames and the baseline out."""
+
+    def __init__(self, shell: ServiceShell, config: StackConfig) -> None:
+        self.shell, self.config = shell, config.sensor
+        keys, finger = shell.keys, self.config.finger
+        self.key_frame, self.key_baseline = keys.frame(finger), keys.baseline(finger)
+        self.baseline: SensorBaseline | None = None
+        self.core = None
+        shell.queryable(self.key_baseline, self.on_baseline_query)
+        if self.config.source == "sim":
+            lockstep = config.clock == "lockstep"
+            shell.subscribe(
+                keys.arm_contact(), ContactState, self.on_contact, capacity=None if lockstep else 8
+            )
+            shell.queryable(keys.trial("sensor"), self.on_trial)
+        else:
+            self.start_replay()
+
+    # --- sim ----------------------------------------------------------------------------------
+    def on_trial(self, req: QueryRequest) -> TrialSpec:
+        """A new trial: a fresh simulated sensor seeded for it, no baseline until its rest."""
+        if req.payload is None:
+            raise ValueError("a trial query needs a TrialSpec payload")
+        spec = decode(TrialSpec, req.payload)
+        c = self.config
+        self.core = sensor_core(spec, c.sensor_seed, rest_frames=c.rest_frames)
+        self.baseline = None
+        self.shell.state["trial"] = str(spec.trial)
+        return spec
+
+    def on_contact(self, contact: ContactState) -> None:
+        if self.core is None:
+            return  # no trial yet: contact without a sensor to feel it
+        for msg in self.core.on_contact(contact):
+            if isinstance(msg, SensorBaseline):
+                self.publish_baseline(msg)
+            else:
+                self.shell.publish(self.key_frame, msg)
+
+    def publish_baseline(self, baseline: SensorBaseline) -> None:
+        self.baseline = baseline
+        self.shell.publish(self.key_baseline, baseline)
+
+    def on_baseline_query(self, _req: QueryRequest) -> SensorBaseline | None:
+        """The current baseline; no reply before the rest frames are in."""
+        return self.baseline
+
+    # --- replay -------------------------------------------------------------------------------
+    def start_replay(self) -> None:
+        from slipguard.sensor.replay import open_replay
+
+        c = self.config
+        self.source = open_replay(Path(c.replay), c.trial or None)
+        log.info("replaying %s (%d frames) at %s", self.source.name, self.source.n_frames,
+                 f"{c.rate_hz:g} Hz" if c.rate_hz else "full speed")  # fmt: skip
+        self.shell.state["replay"] = self.source.name
+        self.restart_replay()
+        if c.rate_hz > 0:
+            self.shell.every(1.0 / c.rate_hz, self.replay_one, name=self.key_frame)
+        else:
+            self.shell.every(1e-3, lambda: [self.replay_one() for _ in range(REPLAY_BATCH)])
+
+    def restart_replay(self) -> None:
+        self.frames = iter(self.source)
+        self.tare = RestTare(self.config.rest_frames)
+        self.baseline = None
+
+    def replay_one(self) -> None:
+        frame: BioTacFrame | None = next(self.frames, None)
+        if frame is None:
+            if not self.config.loop:
+                log.info("replay finished")
+                self.shell.stop()
+                return
+            self.restart_replay()
+            frame = next(self.frames, None)
+            if frame is None:
+                return
+        self.shell.publish(self.key_frame, frame)
+        baseline = self.tare.push(frame)
+        if baseline is not None:
+            self.publish_baseline(baseline)
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard sensor`."""
+    p = add_service_parser(
+        sub,
+        "sensor",
+        help="publish BioTac frames: simulated from the arm's contact, or replayed",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument("--source", choices=("sim", "replay"), help="frame source (default sim)")
+    p.add_argument("--replay", help="replay: dataset dir, real recordings, Penn/slide file, .mcap")
+    p.add_argument("--trial", help="replay: dataset trial id (default the first)")
+    p.add_argument("--rate", type=float, dest="rate_hz", help="replay Hz (0 = as fast as possible)")
+    p.add_argument("--loop", action="store_true", default=None, help="replay: start over at end")
+    p.set_defaults(run=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    flags = {k: getattr(args, k) for k in ("source", "replay", "trial", "rate_hz", "loop")}
+    return run_service(args, stack_config(args, "sensor", **flags), SensorService)
+
+
+if __name__ == "__main__":
+    raise SystemExit(service_main(add_subcommand))

@@ -1,0 +1,123 @@
+"""Run trials on a running stack: a TrialSpec to every service, then the arm's TrialResult.
+
+The driver is a tool, not a service (no liveliness token). It sends the spec as a query to the
+sensor, predictor and controller (each resets for the trial and replies), then to the arm
+(which builds the scenario and starts stepping), and waits for the result. With `record`, it
+keeps every frame, prediction, command and arm state of the trial (equality tests, plots).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import zenoh
+
+from slipguard.bus.keys import Keys
+from slipguard.messages import (
+    ArmState,
+    BioTacFrame,
+    MessageError,
+    SensorBaseline,
+    SlipPrediction,
+    TrialResult,
+    TrialSpec,
+    VelocityCommand,
+    decode,
+    encode,
+)
+from slipguard.runner import Trace
+from slipguard.stack_config import DEFAULT_FINGER
+
+TRIAL_SERVICES = ("sensor", "predictor", "controller", "arm")  # reset order; the arm starts it
+QUERY_TIMEOUT_S = 20.0  # the arm builds a pybullet world before it replies
+SETTLE_S = 0.1  # after the result, for the trial's last messages to arrive
+
+
+class TrialError(OSError):
+    """A trial could not run: a service refused it, did not answer, or no result came."""
+
+
+class StackDriver:
+    """Sends trials to the services on `session` under `keys` and collects their results."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        finger: str = DEFAULT_FINGER,
+        *,
+        record: bool = False,
+    ) -> None:
+        self.session, self.keys, self.record = session, keys, record
+        self._results: queue.Queue[TrialResult] = queue.Queue()
+        self._lock = threading.Lock()
+        self.trace = Trace()
+        self.rejected = 0  # payloads that failed to decode
+        streams: list[tuple[str, type, str]] = [(keys.trial_result(), TrialResult, "result")]
+        if record:
+            streams += [
+                (keys.frame(finger), BioTacFrame, "frames"),
+                (keys.slip(finger), SlipPrediction, "predictions"),
+                (keys.cmd(finger), VelocityCommand, "commands"),
+                (keys.arm_state(), ArmState, "arm"),
+                (keys.baseline(finger), SensorBaseline, "baseline"),
+            ]
+        self._subs = [session.declare_subscriber(k, self._callback(t, f)) for k, t, f in streams]
+
+    def _callback(self, kind: type, field: str):
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                msg = decode(kind, sample.payload.to_bytes())
+            except MessageError:
+                self.rejected += 1
+                return
+            if field == "result":
+                self._results.put(msg)
+                return
+            with self._lock:
+                if field == "baseline":
+                    self.trace.baseline = msg
+                else:
+                    getattr(self.trace, field).append(msg)
+
+        return on_sample
+
+    def run(self, spec: TrialSpec, timeout_s: float | None = None) -> TrialResult:
+        """Run one trial and return how it ended (TrialError if it could not run)."""
+        with self._lock:
+            self.trace = Trace()
+        while not self._results.empty():
+            self._results.get_nowait()
+        for service in TRIAL_SERVICES:
+            self._start(service, spec)
+        wait = timeout_s if timeout_s is not None else 30.0 + spec.max_frames * 0.05
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                result = self._results.get(timeout=max(deadline - time.monotonic(), 0.01))
+            except queue.Empty:
+                why = f"trial {spec.trial}: no result from the arm in {wait:g} s"
+                raise TrialError(why) from None
+            if result.trial == spec.trial:
+                break
+        if self.record:
+            time.sleep(SETTLE_S)  # the last frame's messages travel other links than the result
+        with self._lock:
+            self.trace.result = result
+        return result
+
+    def _start(self, service: str, spec: TrialSpec) -> None:
+        key = self.keys.trial(service)
+        replies = list(self.session.get(key, payload=encode(spec), timeout=QUERY_TIMEOUT_S))
+        if not replies:
+            raise TrialError(f"trial {spec.trial}: {service} did not answer (is it running?)")
+        for reply in replies:
+            if reply.err is not None:
+                raise TrialError(f"trial {spec.trial}: {reply.err.payload.to_string()}")
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self._subs.clear()
