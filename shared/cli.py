@@ -122,6 +122,8 @@ EXTERNAL = {
     "predictor": "slipguard.predictor.service",
     "controller": "slipguard.controller.service",
     "arm": "slipguard.arm.service",
+    "models": "slipguard.models_cli",
+    "record": "slipguard.record",
 }
 
 

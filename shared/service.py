@@ -54,8 +54,9 @@ def run_service(args: argparse.Namespace, config: StackConfig, build: Build) -> 
     """Open the shell, build the service on it, and run until asked to stop; exit code 0."""
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
     bus = BusConfig.from_args(args)
-    with ServiceShell(bus) as shell:
+    with ServiceShell(bus, announce=False) as shell:
         service = build(shell, config)
+        shell.announce()  # ready: every subscription and queryable is declared
         logging.getLogger(f"slipguard.{bus.name}").info(
             "%s up (%s, %s clock)", bus.name, bus.mode, config.clock
         )

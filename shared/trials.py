@@ -57,7 +57,10 @@ def arm_core(spec: TrialSpec):
     if spec.scenario == "partner":
         from slipguard.arm.partner import PartnerArmCore, PartnerScenario
 
-        return PartnerArmCore(PartnerScenario(object=spec.object, seed=spec.seed))
+        scenario = PartnerScenario(
+            object=spec.object, seed=spec.seed, squeeze_factor=spec.pin_factor
+        )
+        return PartnerArmCore(scenario)
     return PlaneArmCore(PlaneScenario(spec.object, pin_factor=spec.pin_factor, seed=spec.seed))
 
 

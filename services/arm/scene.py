@@ -141,6 +141,35 @@ def add_object(client: int, spec: ObjectSpec, scene: str, fixed: bool) -> int:
     return body
 
 
+def add_finger(
+    client: int, spec: ObjectSpec, centre: np.ndarray, inertia: float, spinning_m: float = 0.0
+) -> int:
+    """A free capsule lying along y (a human fingertip, §3.7) at `centre`, base orientation
+    the identity (the capsule is turned by its collision frame), rotational inertia `inertia`
+    (kg m^2) about every axis, torsional friction `spinning_m` (pybullet spinningFriction:
+    torque limit per N of normal force and unit friction); it touches the object and the
+    tip, never the table or the arm."""
+    shape = p.createCollisionShape(
+        p.GEOM_CAPSULE,
+        radius=spec.size[0],
+        height=spec.size[1],
+        collisionFrameOrientation=_Q_LYING.tolist(),
+        physicsClientId=client,
+    )
+    body = p.createMultiBody(spec.mass_kg, shape, -1, centre.tolist(), physicsClientId=client)
+    set_surface(client, body, -1, spec)
+    set_group(client, body, -1, GROUP_ENV)
+    p.changeDynamics(
+        body,
+        -1,
+        localInertiaDiagonal=[inertia] * 3,
+        spinningFriction=spinning_m,
+        activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
+        physicsClientId=client,
+    )
+    return body
+
+
 def table_orientation(tilt: float = APPROACH_TILT_RAD) -> np.ndarray:
     """Sensor frame pad down, finger pointing +y, tip lowered by `tilt` (rad)."""
     return quat_from_matrix(_ROT_Z90 @ rot_y(tilt))

@@ -13,7 +13,7 @@ simulation is deterministic; the seeded Generator is used only for optional plac
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import pybullet as p
@@ -66,7 +66,9 @@ class World:
 
     scene "table" (§3.2): the object rests on the table, fixed to it (default) or free.
     scene "plane" (§3.6): a free object against a vertical wall; `pin()` starts it pinned
-    by the fingertip (until then nothing holds it).
+    by the fingertip (until then nothing holds it). `wall=False` leaves the wall out (the
+    partner scenario of §3.7 puts a simulated human finger there: `add_surface`,
+    `add_substep_hook`).
     """
 
     def __init__(
@@ -76,6 +78,7 @@ class World:
         fixed_object: bool | None = None,
         seed: int = 0,
         placement_jitter_m: float = 0.0,
+        wall: bool = True,
     ) -> None:
         if scene not in sc.SCENES:
             raise WorldError(f"unknown scene {scene!r}; known: {', '.join(sc.SCENES)}")
@@ -85,6 +88,9 @@ class World:
         self.spec: ObjectSpec = get_spec(object_name)
         self.scene, self.fixed_object, self.seed = scene, fixed, seed
         self.rng = np.random.default_rng(seed)
+        self._wall = bool(wall)
+        self._moving: set[int] = set()  # extra dynamic bodies the tip may touch (add_surface)
+        self._hooks: list[Callable[[], None]] = []  # run before every physics step
         self._client = p.connect(p.DIRECT)
         self._ik = IkSolver(sc.BASE_POSITION)
         self._build()
@@ -127,7 +133,7 @@ class World:
             physicsClientId=c,
         )
         self.table_id = sc.add_table(c)
-        self.wall_id = sc.add_wall(c) if self.scene == "plane" else None
+        self.wall_id = sc.add_wall(c) if self.scene == "plane" and self._wall else None
         self.object_id = sc.add_object(c, self.spec, self.scene, self.fixed_object)
 
     # --- lifetime ----------------------------------------------------------------------
@@ -277,6 +283,32 @@ class World:
         """Total normal force (N) on the fingertip after the last physics step."""
         return float(sum(c.normal_force for c in self._touched))
 
+    # --- extra bodies (the partner scenario, §3.7) ---------------------------------------
+    def add_surface(self, body: int, spec: ObjectSpec, moving: bool = True) -> None:
+        """Make a body the caller created in this world touchable by the skin: its friction
+        with the tip and its wire Material; a `moving` (dynamic) body's own motion enters the
+        skin friction, and it gets the friction's reaction as the object does."""
+        self._live()
+        self._mu[body] = spec.friction * TIP_FRICTION
+        self._materials[body] = material(spec)
+        if moving:
+            self._moving.add(body)
+
+    def add_substep_hook(self, hook: Callable[[], None]) -> None:
+        """Call `hook()` before every physics step (frames and setup alike), e.g. to apply
+        a controller's forces to a body of the caller's (pybullet clears them each step)."""
+        self._live()
+        self._hooks.append(hook)
+
+    def object_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Object centre's linear (m/s) and angular (rad/s) velocity in the world."""
+        v, omega = p.getBaseVelocity(self.object_id, physicsClientId=self._live())
+        return np.array(v), np.array(omega)
+
+    def _is_free(self, body: int) -> bool:
+        """Does this touched body move (its motion and the friction reaction matter)?"""
+        return (body == self.object_id and not self.fixed_object) or body in self._moving
+
     # --- motion ------------------------------------------------------------------------
     def step(
         self,
@@ -334,6 +366,8 @@ class World:
     def _substep(self) -> tuple[Kinematics, tuple[np.ndarray, np.ndarray]]:
         """Apply the pending skin friction, step once, read the tip, contacts and joints."""
         c = self._client
+        for hook in self._hooks:
+            hook()
         for patch in self._touched:
             p.applyExternalForce(
                 self.arm_id,
@@ -343,9 +377,9 @@ class World:
                 p.WORLD_FRAME,
                 physicsClientId=c,
             )
-            if patch.body == self.object_id and not self.fixed_object:
+            if self._is_free(patch.body):
                 p.applyExternalForce(
-                    self.object_id,
+                    patch.body,
                     -1,
                     (-patch.friction).tolist(),
                     patch.point.tolist(),
@@ -372,7 +406,7 @@ class World:
 
     def _body_motion(self, body: int) -> Kinematics:
         """Pose and twist of a touched body (static bodies: the world frame, at rest)."""
-        if body != self.object_id or self.fixed_object:
+        if not self._is_free(body):
             return STATIC
         c = self._client
         pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=c)

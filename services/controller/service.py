@@ -72,8 +72,11 @@ class ControllerService:
         self.reactions_ms: list[float] = []  # last prediction (or token loss) -> safe command
         cap = 8 if self.realtime else None
         shell.subscribe(keys.arm_state(), ArmState, self.on_arm, capacity=cap)
-        shell.subscribe(keys.frame(finger), BioTacFrame, self.on_frame, capacity=cap)
-        shell.subscribe(keys.baseline(finger), SensorBaseline, self.on_baseline)
+        sensor = {
+            keys.frame(finger): (BioTacFrame, self.on_frame),
+            keys.baseline(finger): (SensorBaseline, self.on_baseline),
+        }  # one subscription keeps the sensor's order: which frames precede the baseline
+        shell.subscribe_ordered(keys.sensor(finger), sensor, capacity=cap)
         shell.subscribe(keys.slip(finger), SlipPrediction, self.on_prediction, capacity=cap)
         shell.queryable(keys.trial("controller"), self.on_trial)
         shell.watch_liveliness(c.predictor, self.on_predictor_alive)

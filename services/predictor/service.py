@@ -41,10 +41,11 @@ class PredictorService:
         log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
         keys = shell.keys
         lockstep = config.clock == "lockstep"
-        shell.subscribe(
-            keys.frame(c.finger), BioTacFrame, self.on_frame, capacity=None if lockstep else 8
-        )
-        shell.subscribe(keys.baseline(c.finger), SensorBaseline, self.on_baseline)
+        sensor = {
+            keys.frame(c.finger): (BioTacFrame, self.on_frame),
+            keys.baseline(c.finger): (SensorBaseline, self.on_baseline),
+        }  # one subscription: a baseline is handled exactly between the frames it came between
+        shell.subscribe_ordered(keys.sensor(c.finger), sensor, capacity=None if lockstep else 8)
         shell.queryable(keys.trial("predictor"), self.on_trial)
         ModelService(self.core).declare(shell)
         self.ask_baseline()

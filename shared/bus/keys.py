@@ -63,6 +63,10 @@ class Keys:
         """BioTac frames of one finger, 100 Hz (BioTacFrame)."""
         return self._k("sensor", check_chunk("finger", finger), "frame")
 
+    def sensor(self, finger: str) -> str:
+        """Every stream of one finger's sensor (frames and baseline), one key expression."""
+        return self._k("sensor", check_chunk("finger", finger), "*")
+
     def baseline(self, finger: str) -> str:
         """The sensor's rest baseline, taken with no contact (eq. 2 taring)."""
         return self._k("sensor", check_chunk("finger", finger), "baseline")

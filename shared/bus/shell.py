@@ -165,16 +165,24 @@ class _Timer:
 class ServiceShell:
     """Session, liveliness token, strict subscriptions, publishers, health and clean shutdown.
 
-    Use as `with ServiceShell(bus) as shell: shell.subscribe(...); shell.run()`. From open()
+    Use as `with ServiceShell(bus) as shell: shell.subscribe(...); shell.run()`. With
+    `announce=False` the liveliness token waits for `announce()` (after set-up). From open()
     to close(), SIGINT and SIGTERM (main thread) only ask the loop to stop: `run()` returns,
     the `with` block closes the session, and the process can exit 0 (a second signal forces).
     `handle_signals=False` leaves the process's handlers alone (shells inside tests, tools).
     """
 
     def __init__(
-        self, bus: BusConfig, *, log: logging.Logger | None = None, handle_signals: bool = True
+        self,
+        bus: BusConfig,
+        *,
+        log: logging.Logger | None = None,
+        handle_signals: bool = True,
+        announce: bool = True,
     ) -> None:
         self.bus = bus
+        self._announce = announce
+        self._token: Any = None
         self._handle_signals = handle_signals
         self.name = bus.name
         self.keys = bus.keys
@@ -211,10 +219,18 @@ class ServiceShell:
         self._started = time.monotonic()
         _OPEN.add(self)
         self._restore_signals = self._install_signals()
-        self._entities.append(self._session.liveliness().declare_token(self.keys.alive(self.name)))
         health_key = self.keys.health(self.name)
         self.queryable(health_key, lambda _req: self.health(), inline=True)
+        if self._announce:
+            self.announce()
         return self
+
+    def announce(self) -> None:
+        """Declare `<prefix>/alive/<name>`: the service is ready (once its subscriptions and
+        queryables exist, so that whoever waits for the token can use them at once)."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
+            self._entities.append(self._token)
 
     def close(self) -> None:
         """Close the session (undeclares the token: watchers see this service go)."""
@@ -223,6 +239,7 @@ class ServiceShell:
         session, self._session = self._session, None
         if session is not None:
             self._entities.clear()
+            self._token = None
             self._publishers.clear()
             session.close()
         self._restore_signals()
@@ -274,6 +291,38 @@ class ServiceShell:
                 )
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
+
+    def subscribe_ordered(
+        self,
+        pattern: str,
+        routes: dict[str, tuple[type, Callable[..., None]]],
+        *,
+        capacity: int | None = 64,
+    ) -> None:
+        """Several keys of one publisher through ONE zenoh subscriber on `pattern`, so that
+        their messages are handled in the order they were published (zenoh-python calls each
+        subscriber on its own thread, so two subscribers race). `routes` maps each concrete key
+        to (message type, handler); a sample on any other key is counted rejected.
+        """
+
+        def deliver(item: tuple[int, str, bytes]) -> None:
+            route = routes.get(item[1])
+            if route is None:
+                self.counters.add(pattern, "rejected")
+                self._warn(pattern, "route", f"no handler for {item[1]} under {pattern}")
+                return
+            self._deliver(item[1], route[0], route[1], None, False, item)
+
+        lane = self._inbox.lane(pattern, capacity, deliver)
+        push = self._inbox.push
+
+        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: copy and enqueue only
+            if sample.kind == zenoh.SampleKind.PUT:
+                push(
+                    lane, (time.perf_counter_ns(), str(sample.key_expr), sample.payload.to_bytes())
+                )
+
+        self._entities.append(self.session.declare_subscriber(pattern, on_sample))
 
     def _deliver(
         self,

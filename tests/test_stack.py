@@ -1,0 +1,135 @@
+"""The distributed stack: four service processes over zenoh give the in-process runner's trial,
+in a peer mesh and through a router; a model swap mid-trial misses and doubles no frame."""
+
+import hashlib
+import threading
+import time
+
+import pytest
+import zenoh
+from msgspec.structs import replace
+from stackutil import FOLLOWED, by_seq, make_registry, running_stack, without_latency
+
+from slipguard.features import make_feature
+from slipguard.messages import ModelSwap, SlipPrediction, decode, encode
+from slipguard.predictor.core import PredictorCore
+from slipguard.predictor.export import ModelJob, TrainingData, export_fitted, fit_job
+from slipguard.predictor.models import encode_card
+from slipguard.predictor.runtime import load_registry
+from slipguard.runner import run_trial
+from slipguard.trials import plane_trial
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    return make_registry(tmp_path_factory.mktemp("stack"))
+
+
+def in_process(spec, registry):
+    return run_trial(spec, PredictorCore(load_registry(registry)))
+
+
+def assert_same_trial(got, want):
+    assert got.result == want.result
+    assert by_seq(got.frames) == want.frames
+    assert by_seq(got.arm) == want.arm
+    assert without_latency(got.predictions) == without_latency(want.predictions)
+    assert len(got.predictions) == len(want.predictions)  # none twice
+    assert by_seq(got.commands) == want.commands
+    assert got.baseline == want.baseline
+
+
+@pytest.mark.parametrize("router", [False, True], ids=["peer-mesh", "router-clients"])
+def test_lockstep_stack_equals_the_in_process_trial(models, router):
+    _, registry = models
+    spec = plane_trial(0, "box", FOLLOWED, seed=3)
+    want = in_process(spec, registry)
+    assert want.result.end == "done" and len(want.commands) > 100  # a real trial, not a stub
+    with running_stack(registry, "lockstep", router=router) as stack:
+        result = stack.driver.run(spec)
+        got = stack.driver.trace
+    assert result == want.result
+    assert_same_trial(got, want)
+
+
+def new_version(dataset, name, seed):
+    """Another fit of the model `name` (delta forest, tau 10): same name, other weights."""
+    data = TrainingData(dataset)
+    job = ModelJob(name, make_feature("delta"), "forest", {"n_estimators": 20}, 10)
+    return export_fitted(job, fit_job(job, data, seed=seed, n_jobs=1), data)
+
+
+def swap_query(session, keys, name, card, onnx):
+    payload = encode(ModelSwap(card=encode_card(card), onnx=onnx))
+    replies = list(session.get(f"{keys.models(name)}?op=swap", payload=payload, timeout=10.0))
+    assert len(replies) == 1
+    reply = replies[0]
+    return None if reply.ok is not None else reply.err.payload.to_string()
+
+
+def test_swap_mid_trial_answers_every_frame_once_and_refuses_bad_models(models):
+    dataset, registry = models
+    card, onnx = new_version(dataset, FOLLOWED, seed=7)
+    data = TrainingData(dataset)
+    job = ModelJob("single-model", make_feature("single"), "forest", {"n_estimators": 5}, 10)
+    _, single_onnx = export_fitted(job, fit_job(job, data, seed=0, n_jobs=1), data)
+    corrupt = onnx[: len(onnx) // 2]
+    broken = {
+        "bad sha256": (replace(card, onnx_sha256="0" * 64), onnx),
+        "corrupt ONNX": (replace(card, onnx_sha256=hashlib.sha256(corrupt).hexdigest()), corrupt),
+        "wrong input size": (
+            replace(  # a 44-input model under the card of an 88-wide delta model
+                card,
+                onnx_sha256=hashlib.sha256(single_onnx).hexdigest(),
+                onnx_bytes=len(single_onnx),
+            ),
+            single_onnx,
+        ),
+    }
+    spec = plane_trial(1, "tape", FOLLOWED, seed=5, max_frames=700)
+    seen: list[SlipPrediction] = []
+    with running_stack(registry, "lockstep") as stack:
+        keys = stack.keys
+
+        def on_pred(sample: zenoh.Sample) -> None:
+            seen.append(decode(SlipPrediction, sample.payload.to_bytes()))
+
+        sub = stack.session.declare_subscriber(keys.slip("index", FOLLOWED), on_pred)
+        runner = threading.Thread(target=lambda: stack.driver.run(spec), daemon=True)
+        runner.start()
+        while len(seen) < 150:
+            time.sleep(0.01)
+        swapped_at = seen[-1].seq
+        assert swap_query(stack.session, keys, FOLLOWED, card, onnx) is None
+        errors = {}
+        for what, (bad_card, bad_onnx) in broken.items():
+            errors[what] = swap_query(stack.session, keys, FOLLOWED, bad_card, bad_onnx)
+        listed = list(stack.session.get(keys.models(FOLLOWED), timeout=5.0))
+        runner.join(60.0)
+        sub.undeclare()
+        trace = stack.driver.trace
+    assert not runner.is_alive() and trace.result is not None
+    served = decode_listed(listed)
+    assert served == card.onnx_sha256  # the good swap is served; the refused ones are not
+    assert all(errors.values()), errors
+    assert "sha256" in errors["bad sha256"]
+    assert "size" in errors["wrong input size"] or "input" in errors["wrong input size"]
+    seqs = [p.seq for p in trace.predictions if p.model == FOLLOWED]
+    assert sorted(seqs) == list(range(min(seqs), trace.result.frames))  # none missed, none twice
+    # predictions after the swap come from the new fit: they differ from the in-process run
+    # of the old model on the same frames at some frame past the swap
+    want = in_process(spec, registry)
+    old = {p.seq: p.probability for p in want.predictions if p.model == FOLLOWED}
+    new = {p.seq: p.probability for p in trace.predictions if p.model == FOLLOWED}
+    before = [s for s in new if s <= swapped_at]
+    assert all(new[s] == pytest.approx(old[s], abs=1e-6) for s in before)
+    assert any(new[s] != pytest.approx(old[s], abs=1e-6) for s in new if s > swapped_at + 5)
+
+
+def decode_listed(replies) -> str:
+    import msgspec
+
+    from slipguard.predictor.models import ModelCard
+
+    (reply,) = replies
+    return msgspec.json.decode(reply.ok.payload.to_bytes(), type=ModelCard).onnx_sha256
