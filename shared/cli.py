@@ -124,6 +124,7 @@ EXTERNAL = {
     "arm": "slipguard.arm.service",
     "models": "slipguard.models_cli",
     "record": "slipguard.record",
+    "demo": "slipguard.demo",
 }
 
 

@@ -52,7 +52,7 @@ class ArmService:
         self.pending = 0  # the frame whose command we wait for
         self.latest: VelocityCommand | None = None  # real time: newest command received
         self.waiting_since = 0.0
-        self.latency_ns: list[int] = []  # real time: frame stamp -> command received
+        self.latency_ns: list[int] = []  # real time, this trial: frame stamp -> command received
         self.results: list[TrialResult] = []
         shell.subscribe(self.key_cmd, VelocityCommand, self.on_command, capacity=None)
         shell.queryable(keys.trial("arm"), self.on_trial)
@@ -68,6 +68,7 @@ class ArmService:
         if self.core is not None:
             self.finish("aborted: a new trial started")
         self.core, self.spec, self.latest = arm_core(spec), spec, None
+        self.latency_ns = []
         self.shell.state.update(trial=str(spec.trial), object=spec.object, model=spec.model)
         log.info("trial %d: %s %s, model %s", spec.trial, spec.scenario, spec.object, spec.model)
         self.publish(*self.core.start())
@@ -79,6 +80,10 @@ class ArmService:
         if core is None or spec is None:
             return
         result = trial_result(spec, core, self.pending + 1, end)
+        if self.realtime and self.latency_ns:
+            p50, p99 = np.percentile(self.latency_ms(), [50, 99])
+            self.shell.state.update(e2e_p50_ms=f"{p50:.3f}", e2e_p99_ms=f"{p99:.3f}",
+                                    e2e_n=str(len(self.latency_ns)))  # fmt: skip
         core.close()
         self.core = None
         self.results.append(result)

@@ -1,0 +1,29 @@
+"""The README's main command: `slipguard demo` collects, trains, starts the stack as processes,
+runs fixed-plane trials with prediction and detection and prints the success table."""
+
+import re
+import subprocess
+import sys
+
+
+def test_demo_runs_trials_through_the_stack_and_prints_the_table(tmp_path):
+    out = tmp_path / "demo"
+    cmd = [sys.executable, "-m", "slipguard", "demo", "--out", str(out), "--trials", "1",
+           "--objects", "box"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    row = r"^\| (\S+) \((prediction|detection)[^|]*\| (\w+) \| (\d) / (\d) \|"
+    rows = re.findall(row, done.stdout, re.M)
+    assert {(m, obj) for m, _, obj, _, _ in rows} == {
+        ("delta-forest-t10-S2", "box"), ("delta-forest-t10-S2", "all"),
+        ("delta-forest-t00-S2", "box"), ("delta-forest-t00-S2", "all"),
+    }  # fmt: skip
+    assert all(n == "1" for *_, n in rows)
+    assert "2 trials ({'done': 2})" in done.stdout  # both ended by the controller's §3.6 rules
+    log = (out / "stack.log").read_text()
+    for service in ("sensor", "predictor", "controller", "arm"):
+        assert f"started {service} pid" in log
+    assert "trial 1 ended (done)" in log
+    # a second run reuses the dataset and models
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "collecting" not in again.stdout
