@@ -79,7 +79,7 @@ def trial_result(spec: TrialSpec, arm, frames: int, end: str) -> TrialResult:
         frames=frames,
         dropped=arm.dropped,
         end=end,
-        pinned_force=float(getattr(arm, "pinned_force", 0.0)),
+        pinned_force=float(arm.pinned_force),
     )
 
 

@@ -23,6 +23,14 @@ from slipguard.config import load_config
 CLOCKS = ("lockstep", "realtime")
 DEFAULT_FINGER = "index"
 DEFAULT_REGISTRY = "runs/models"
+# Real time: at most this many messages wait per subscription (oldest dropped and counted), so a
+# service that fell behind catches up with fresh data; 0.3 s of the 4-model prediction stream.
+REALTIME_INBOX = 128
+
+
+def inbox_capacity(clock: str) -> int | None:
+    """Per-subscription inbox bound: none in lockstep (every message matters), else bounded."""
+    return None if clock == "lockstep" else REALTIME_INBOX
 
 
 class _Section(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):

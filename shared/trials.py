@@ -38,6 +38,20 @@ def plane_trial(trial: int, object: str, model: str, seed: int, **settings: floa
     )
 
 
+def partner_trial(trial: int, object: str, model: str, seed: int, **settings: float) -> TrialSpec:
+    """A seeded human-partner trial spec (§3.7): the partner's finger is the disturbance, so
+    there is no exit velocity; `settings` are TrialSpec fields (ramp for §4.6's delta(t))."""
+    return TrialSpec(
+        trial=trial,
+        scenario="partner",
+        object=object,
+        seed=seed,
+        model=model,
+        exit_velocity=[0.0, 0.0, 0.0],
+        **settings,
+    )
+
+
 def check_spec(spec: TrialSpec) -> TrialSpec:
     """Reject a spec no service can run (one line naming the field)."""
     from slipguard.arm.objects import get_spec

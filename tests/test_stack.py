@@ -10,6 +10,7 @@ import zenoh
 from msgspec.structs import replace
 from stackutil import FOLLOWED, by_seq, make_registry, running_stack, without_latency
 
+from slipguard.constants import NOVEL_OBJECT
 from slipguard.features import make_feature
 from slipguard.messages import ModelSwap, SlipPrediction, decode, encode
 from slipguard.predictor.core import PredictorCore
@@ -17,7 +18,7 @@ from slipguard.predictor.export import ModelJob, TrainingData, export_fitted, fi
 from slipguard.predictor.models import encode_card
 from slipguard.predictor.runtime import load_registry
 from slipguard.runner import run_trial
-from slipguard.trials import plane_trial
+from slipguard.trials import partner_trial, plane_trial
 
 
 @pytest.fixture(scope="module")
@@ -39,12 +40,20 @@ def assert_same_trial(got, want):
     assert got.baseline == want.baseline
 
 
-@pytest.mark.parametrize("router", [False, True], ids=["peer-mesh", "router-clients"])
-def test_lockstep_stack_equals_the_in_process_trial(models, router):
+@pytest.mark.parametrize(
+    ("router", "scenario"),
+    [(False, "plane"), (True, "plane"), (False, "partner")],
+    ids=["peer-mesh", "router-clients", "partner"],
+)
+def test_lockstep_stack_equals_the_in_process_trial(models, router, scenario):
     _, registry = models
-    spec = plane_trial(0, "box", FOLLOWED, seed=3)
+    if scenario == "plane":
+        spec = plane_trial(0, "box", FOLLOWED, seed=3)
+    else:  # the human partner (§3.7) with the novel cup and the ramped delta of §4.6
+        spec = partner_trial(0, NOVEL_OBJECT, FOLLOWED, seed=4, ramp=0.05, max_frames=600)
     want = in_process(spec, registry)
-    assert want.result.end == "done" and len(want.commands) > 100  # a real trial, not a stub
+    assert len(want.commands) > 100  # a real trial, not a stub
+    assert {"stabilize"} <= {c.mode for c in want.commands}
     with running_stack(registry, "lockstep", router=router) as stack:
         result = stack.driver.run(spec)
         got = stack.driver.trace

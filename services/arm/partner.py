@@ -337,6 +337,11 @@ class PartnerArmCore:
         return self._step(np.asarray(cmd.linear, float), np.asarray(cmd.angular, float))
 
     @property
+    def pinned_force(self) -> float:
+        """The pad's normal force once squeezed (N), reported like the plane's pinning force."""
+        return self.squeezed_force
+
+    @property
     def dropped(self) -> bool:
         """Has the object escaped the grip? Latched once it fell DROP_M relative to both
         fingers since the squeeze, or lost either contact for LOST_FRAMES frames."""

@@ -29,7 +29,7 @@ from slipguard.messages import (
     decode,
 )
 from slipguard.service import add_service_parser, run_service, service_main, stack_config
-from slipguard.stack_config import StackConfig
+from slipguard.stack_config import StackConfig, inbox_capacity
 from slipguard.trials import controller_core
 
 log = logging.getLogger("slipguard.controller")
@@ -70,7 +70,7 @@ class ControllerService:
         self.predictor_alive = True  # until the liveliness watch says otherwise
         self.last_prediction_ns = 0
         self.reactions_ms: list[float] = []  # last prediction (or token loss) -> safe command
-        cap = 8 if self.realtime else None
+        cap = inbox_capacity(config.clock)
         shell.subscribe(keys.arm_state(), ArmState, self.on_arm, capacity=cap)
         sensor = {
             keys.frame(finger): (BioTacFrame, self.on_frame),

@@ -24,7 +24,7 @@ from slipguard.predictor.core import PredictorCore
 from slipguard.predictor.model_service import ModelService
 from slipguard.predictor.runtime import load_registry
 from slipguard.service import add_service_parser, run_service, service_main, stack_config
-from slipguard.stack_config import StackConfig
+from slipguard.stack_config import StackConfig, inbox_capacity
 
 log = logging.getLogger("slipguard.predictor")
 BASELINE_QUERY_S = 0.5
@@ -40,12 +40,12 @@ class PredictorService:
         self.core = PredictorCore(models)
         log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
         keys = shell.keys
-        lockstep = config.clock == "lockstep"
+        cap = inbox_capacity(config.clock)
         sensor = {
             keys.frame(c.finger): (BioTacFrame, self.on_frame),
             keys.baseline(c.finger): (SensorBaseline, self.on_baseline),
         }  # one subscription: a baseline is handled exactly between the frames it came between
-        shell.subscribe_ordered(keys.sensor(c.finger), sensor, capacity=None if lockstep else 8)
+        shell.subscribe_ordered(keys.sensor(c.finger), sensor, capacity=cap)
         shell.queryable(keys.trial("predictor"), self.on_trial)
         ModelService(self.core).declare(shell)
         self.ask_baseline()

@@ -4,7 +4,8 @@ Sources:
 - sim (default): each ContactState of the arm stand-in becomes one frame of the BioTac model;
   a TrialSpec query on `<prefix>/sensor/trial` starts a trial's sensor (seeded noise).
 - replay: frames of a dataset trial, the real recordings or an .mcap file, at `rate_hz`
-  (100 by default, 0 = as fast as possible), optionally looping.
+  (100 by default, 0 = as fast as possible), optionally looping; `--replay PATH` alone implies
+  it. The replay starts once a frame subscriber is there (frames put to nobody are lost).
 Either way the first `rest_frames` frames are averaged into the rest baseline, published once
 on `<prefix>/sensor/<finger>/baseline` and answered there as a queryable (a restarted
 predictor asks for it).
@@ -17,6 +18,7 @@ import logging
 from pathlib import Path
 
 from slipguard.bus.shell import QueryRequest, ServiceShell
+from slipguard.config import ConfigError
 from slipguard.messages import BioTacFrame, ContactState, SensorBaseline, TrialSpec, decode
 from slipguard.sensor.core import RestTare
 from slipguard.service import add_service_parser, run_service, service_main, stack_config
@@ -36,6 +38,7 @@ class SensorService:
         self.key_frame, self.key_baseline = keys.frame(finger), keys.baseline(finger)
         self.baseline: SensorBaseline | None = None
         self.core = None
+        self.probe = None  # replay: a publisher that tells when a frame subscriber appears
         shell.queryable(self.key_baseline, self.on_baseline_query)
         if self.config.source == "sim":
             lockstep = config.clock == "lockstep"
@@ -84,16 +87,43 @@ class SensorService:
         log.info("replaying %s (%d frames) at %s", self.source.name, self.source.n_frames,
                  f"{c.rate_hz:g} Hz" if c.rate_hz else "full speed")  # fmt: skip
         self.shell.state["replay"] = self.source.name
+        self.tare = RestTare(c.rest_frames)  # once: a loop replays the same rest frames
         self.restart_replay()
+        # Frames put while nobody subscribes are lost (all of them at full speed): the replay
+        # starts once a frame subscriber matches this probe publisher.
+        self.probe = self.shell.session.declare_publisher(self.key_frame)
         if c.rate_hz > 0:
-            self.shell.every(1.0 / c.rate_hz, self.replay_one, name=self.key_frame)
+            self.shell.every(1.0 / c.rate_hz, self.replay_tick, name=self.key_frame)
         else:
-            self.shell.every(1e-3, lambda: [self.replay_one() for _ in range(REPLAY_BATCH)])
+            self.shell.every(1e-3, self.replay_batch, name=self.key_frame)
+
+    def subscribed(self) -> bool:
+        """Is there a frame subscriber yet? Checked until the first one appears."""
+        if self.probe is not None:
+            if not self.probe.matching_status.matching:
+                return False
+            self.probe.undeclare()
+            self.probe = None
+            log.info("a frame subscriber is there: replay starts")
+        return True
+
+    def replay_tick(self) -> None:
+        """One frame per timer period (`rate_hz`), once someone listens."""
+        if self.subscribed():
+            self.replay_one()
+
+    def replay_batch(self) -> None:
+        """As fast as possible: REPLAY_BATCH frames a pass, none after the replay ended."""
+        if not self.subscribed():
+            return
+        for _ in range(REPLAY_BATCH):
+            if self.shell.stopping:
+                return
+            self.replay_one()
 
     def restart_replay(self) -> None:
+        """The frames from the first again (the baseline stays: same source, same rest)."""
         self.frames = iter(self.source)
-        self.tare = RestTare(self.config.rest_frames)
-        self.baseline = None
 
     def replay_one(self) -> None:
         frame: BioTacFrame | None = next(self.frames, None)
@@ -130,6 +160,10 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     flags = {k: getattr(args, k) for k in ("source", "replay", "trial", "rate_hz", "loop")}
+    if args.replay is not None:  # a replay path means the replay source
+        if args.source == "sim":
+            raise ConfigError(f"--replay {args.replay}: needs --source replay, not sim")
+        flags["source"] = "replay"
     return run_service(args, stack_config(args, "sensor", **flags), SensorService)
 
 
