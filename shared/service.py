@@ -28,7 +28,12 @@ def add_service_parser(
     sub: argparse._SubParsersAction, name: str, help: str, description: str
 ) -> argparse.ArgumentParser:
     """The subparser of a service with the options every service takes."""
-    p = sub.add_parser(name, help=help, description=description)
+    p = sub.add_parser(
+        name,
+        help=help,
+        description=description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,  # keep the docstring's lists
+    )
     p.add_argument("--config", type=Path, help="stack config file (TOML, one section a service)")
     p.add_argument("--clock", choices=CLOCKS, help="lockstep (default) or realtime (100 Hz)")
     p.add_argument("--finger", help="finger chunk of the stream keys (default index)")
