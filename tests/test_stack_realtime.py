@@ -41,6 +41,7 @@ def test_realtime_loop_holds_100_hz_for_60_s_without_dropping_a_frame(models, ca
     rtt_after = round_trips("raw", 300)
     assert result.end == "max_frames" and result.frames == frames
     seqs = [f.seq for f in trace.frames]
+    elapsed = (trace.frames[-1].stamp_ns - trace.frames[0].stamp_ns) / 1e9 + 1 / FRAME_HZ
     assert seqs == list(range(frames))  # every frame published once, in order
     followed = sorted(p.seq for p in trace.predictions if p.model == FOLLOWED)
     assert followed == list(range(REST, frames))  # a prediction for every frame after the rest
@@ -52,16 +53,19 @@ def test_realtime_loop_holds_100_hz_for_60_s_without_dropping_a_frame(models, ca
     assert 0 <= extra <= len(safe)
     for h in (arm, ctl, pred):
         assert h.dropped == 0 and h.rejected == 0 and h.errors == 0, h
-    ticks_missed = arm.keys["arm/tick"].late
+    frames_late = arm.keys["arm/frames"].late if "arm/frames" in arm.keys else 0
+    frames_lost = arm.keys["arm/frames"].dropped if "arm/frames" in arm.keys else 0
     e2e = (float(arm.state["e2e_p50_ms"]), float(arm.state["e2e_p99_ms"]))
     rtt = np.concatenate([rtt_before, rtt_after]) / 1e3
     with capsys.disabled():
         print(
-            f"\n[realtime] {frames} frames in {SECONDS} s at {FRAME_HZ} Hz: ticks missed "
-            f"{ticks_missed}, late commands {arm.late - ticks_missed}, watchdog safe entries "
+            f"\n[realtime] {frames} frames in {elapsed:.2f} s at {FRAME_HZ} Hz: stepped late to "
+            f"catch up {frames_late}, lost to stalls {frames_lost}, commands not in time for "
+            f"their frame {arm.keys[stack.keys.cmd('index')].late}, watchdog safe entries "
             f"{extra} (at frames {sorted(set(safe))[:10]}); end-to-end (frame stamped"
             f" -> command at the arm) p50 {e2e[0]:.2f} ms p99 {e2e[1]:.2f} ms; raw zenoh round "
             f"trip p50 {np.percentile(rtt, 50):.2f} ms p99 {np.percentile(rtt, 99):.2f} ms; "
             f"predictor handler p50 {pred.latency_p50_ms:.2f} ms p99 {pred.latency_p99_ms:.2f} ms"
         )
-    assert ticks_missed == 0  # the 100 Hz clock never skipped a period
+    assert frames_lost == 0  # the 100 Hz clock never gave up on a frame
+    assert elapsed == pytest.approx(frames / FRAME_HZ, rel=0.01)  # 100 Hz held over 60 s

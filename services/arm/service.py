@@ -4,8 +4,10 @@ A trial starts with a TrialSpec query on `<prefix>/arm/trial` (after the other s
 reset for it). Then, per frame k, the arm publishes ArmState(k) and the simulated contact
 ContactState(k) and steps to k+1 under the command for frame k:
 - lockstep: once VelocityCommand(k) has arrived, as fast as the loop allows (deterministic);
-- realtime: every 10 ms of wall clock with the newest command (a command older than
-  `hold_frames` frames is replaced by zero velocity; late commands are counted).
+- realtime: frame k at t0 + k * 10 ms of wall clock, with the newest command (a command older
+  than `hold_frames` frames is replaced by zero velocity; late commands are counted). After a
+  stall it steps the missed frames back to back (counted late on `arm/frames`), so the rate
+  holds at 100 Hz on average; a stall of more than 10 frames drops the rest (counted).
 It publishes a TrialResult (dropped or not) on `<prefix>/arm/result` when the controller's
 command says "done", at `max_frames`, or when it aborts (no command within the timeout).
 """
@@ -36,6 +38,8 @@ from slipguard.trials import arm_core
 
 log = logging.getLogger("slipguard.arm")
 ZERO = VelocityCommand(seq=0, stamp_ns=0, linear=[0.0, 0.0, 0.0], mode="hold")
+FRAMES_KEY = "arm/frames"  # real time: frames stepped late (catching up) or dropped (stalls)
+MAX_CATCH_UP = 10  # real time: frames stepped back to back at most after a stall
 
 
 class ArmService:
@@ -52,11 +56,12 @@ class ArmService:
         self.pending = 0  # the frame whose command we wait for
         self.latest: VelocityCommand | None = None  # real time: newest command received
         self.waiting_since = 0.0
+        self.t0 = 0.0
         self.latency_ns: list[int] = []  # real time, this trial: frame stamp -> command received
         self.results: list[TrialResult] = []
         shell.subscribe(self.key_cmd, VelocityCommand, self.on_command, capacity=None)
         shell.queryable(keys.trial("arm"), self.on_trial)
-        shell.every(FRAME_DT if self.realtime else 0.25, self.on_tick, name="arm/tick")
+        self.clock = shell.every(FRAME_DT if self.realtime else 0.25, self.on_tick, "arm/tick")
         shell.state.update(trial="-", frame="-")
 
     # --- trials -------------------------------------------------------------------------------
@@ -72,6 +77,9 @@ class ArmService:
         self.shell.state.update(trial=str(spec.trial), object=spec.object, model=spec.model)
         log.info("trial %d: %s %s, model %s", spec.trial, spec.scenario, spec.object, spec.model)
         self.publish(*self.core.start())
+        self.t0 = time.monotonic()  # real time: frame k is due at t0 + k * FRAME_DT
+        if self.realtime:  # tick half a period after each due time, clear of both neighbours
+            self.clock.due = self.t0 + 1.5 * FRAME_DT
         return spec
 
     def finish(self, end: str) -> None:
@@ -136,12 +144,28 @@ class ArmService:
             if waited > self.config.arm.command_timeout_s:
                 self.finish(f"aborted: no command for frame {self.pending} in {waited:.1f} s")
             return
+        due = int((time.monotonic() - self.t0) / FRAME_DT)  # frames due since frame 0
+        behind = due - self.pending
+        if behind > MAX_CATCH_UP:  # stalled for long: skip the lost time, count the frames
+            self.shell.counters.add(FRAMES_KEY, "dropped", behind - 1)
+            self.t0 += (behind - 1) * FRAME_DT
+            behind = 1
+        for extra in range(behind):
+            if self.core is None:
+                return
+            if extra:  # stepped back to back to catch up with the clock
+                self.shell.count_late(FRAMES_KEY)
+            self.step(self.realtime_command())
+
+    def realtime_command(self) -> VelocityCommand:
+        """The newest command (counted late unless it answers the pending frame); zero once it
+        is older than `hold_frames` (a lost controller must not keep the arm moving)."""
         cmd = self.latest
         if cmd is None or cmd.seq != self.pending:
             self.shell.count_late(self.key_cmd)
         if cmd is None or self.pending - cmd.seq > self.config.arm.hold_frames:
             cmd = msgspec.structs.replace(ZERO, seq=self.pending)
-        self.step(cmd)
+        return cmd
 
     def close(self) -> None:
         if self.core is not None:

@@ -24,6 +24,7 @@ from slipguard.messages import (
     BioTacFrame,
     SensorBaseline,
     SlipPrediction,
+    TrialResult,
     TrialSpec,
     VelocityCommand,
     decode,
@@ -79,6 +80,7 @@ class ControllerService:
         shell.subscribe_ordered(keys.sensor(finger), sensor, capacity=cap)
         shell.subscribe(keys.slip(finger), SlipPrediction, self.on_prediction, capacity=cap)
         shell.queryable(keys.trial("controller"), self.on_trial)
+        shell.subscribe(keys.trial_result(), TrialResult, self.on_result)
         shell.watch_liveliness(c.predictor, self.on_predictor_alive)
         shell.every(c.tick_ms / 1e3, self.on_tick, name="controller/watchdog")
         shell.state.update(mode="-", trial="-")
@@ -96,6 +98,13 @@ class ControllerService:
         self.spec, self.join = spec, Join()
         self.shell.state.update(trial=str(spec.trial), mode=self.ctl.mode, model=spec.model)
         return spec
+
+    def on_result(self, result: TrialResult) -> None:
+        """The arm ended the trial (max_frames, abort): stop following it (no watchdog)."""
+        if self.ctl is not None and self.spec is not None and result.trial == self.spec.trial:
+            log.info("trial %d ended by the arm (%s)", result.trial, result.end)
+            self.ctl = None
+            self.shell.state["mode"] = "-"
 
     # --- inputs -------------------------------------------------------------------------------
     def on_arm(self, state: ArmState) -> None:
@@ -211,12 +220,12 @@ class ControllerService:
         cmd = ctl.on_tick(now)
         if cmd is None:
             return
-        since = self.last_prediction_ns if ctl.predictor_alive else now
+        since = self.last_prediction_ns
         reaction_ms = (now - since) / 1e6 if since else 0.0
         self.reactions_ms.append(reaction_ms)
         reason = "stale predictions" if ctl.predictor_alive else "predictor lost"
         log.warning("safe mode (%s): %.1f ms after the last prediction", reason, reaction_ms)
-        self.shell.state["safe_reaction_ms"] = f"{reaction_ms:.1f}"
+        self.shell.state.update(safe_reaction_ms=f"{reaction_ms:.1f}", safe_reason=reason)
         self.publish(cmd)
         self.advance()  # frames waiting for a prediction are answered now (hold still)
 

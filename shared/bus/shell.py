@@ -506,11 +506,16 @@ class ServiceShell:
         )
 
     # -- the loop ------------------------------------------------------------------------------
-    def every(self, period_s: float, fn: Callable[[], None], name: str = "timer") -> None:
-        """Call `fn()` in the loop every `period_s` (missed periods are skipped, counted late)."""
+    def every(self, period_s: float, fn: Callable[[], None], name: str = "timer") -> _Timer:
+        """Call `fn()` in the loop every `period_s` (missed periods are skipped, counted late).
+
+        Returns the timer: setting its `due` (time.monotonic() seconds) moves its phase.
+        """
         if period_s <= 0:
             raise ValueError(f"timer period {period_s} s: must be > 0")
-        self._timers.append(_Timer(period_s, fn, name, time.monotonic() + period_s))
+        timer = _Timer(period_s, fn, name, time.monotonic() + period_s)
+        self._timers.append(timer)
+        return timer
 
     def _run_timers(self) -> float:
         now = time.monotonic()
