@@ -32,16 +32,11 @@ class PlaneScenario:
             raise ValueError(f"pin_factor must be > 0 and rest_frames >= 1: {self}")
 
 
-class PlaneArmCore:
-    """Steps the world one frame per command; pins the object after the rest frames."""
+class ScenarioCore:
+    """What the arm service steps: frame 0, then one 10 ms frame per command (the scenario's
+    `_step` sets up its phases); `dropped` is its ground truth of failure."""
 
-    def __init__(self, scenario: PlaneScenario) -> None:
-        self.scenario = scenario
-        self.world = World(scenario.object, scene="plane", seed=scenario.seed)
-        self.world.reset_tip(*self.world.approach_pose(clearance=0.03))
-        self.seq = 0
-        self.pin_position: np.ndarray | None = None
-        self.pinned_force = 0.0
+    world: World
 
     def close(self) -> None:
         self.world.close()
@@ -53,6 +48,21 @@ class PlaneArmCore:
     def on_command(self, cmd: VelocityCommand) -> tuple[ArmState, ContactState]:
         """The next frame under `cmd` (its seq is the frame it answers)."""
         return self._step(np.asarray(cmd.linear, float), np.asarray(cmd.angular, float))
+
+    def _step(self, v: np.ndarray, w: np.ndarray | None = None) -> tuple[ArmState, ContactState]:
+        raise NotImplementedError
+
+
+class PlaneArmCore(ScenarioCore):
+    """Steps the world one frame per command; pins the object after the rest frames."""
+
+    def __init__(self, scenario: PlaneScenario) -> None:
+        self.scenario = scenario
+        self.world = World(scenario.object, scene="plane", seed=scenario.seed)
+        self.world.reset_tip(*self.world.approach_pose(clearance=0.03))
+        self.seq = 0
+        self.pin_position: np.ndarray | None = None
+        self.pinned_force = 0.0
 
     def _step(self, v: np.ndarray, w: np.ndarray | None = None) -> tuple[ArmState, ContactState]:
         if self.seq == self.scenario.rest_frames:

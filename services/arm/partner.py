@@ -37,12 +37,12 @@ import numpy as np
 import pybullet as p
 
 from slipguard.arm import scene as sc
-from slipguard.arm.core import DROP_M
+from slipguard.arm.core import DROP_M, ScenarioCore
 from slipguard.arm.objects import ObjectSpec, get_spec
 from slipguard.arm.pa10 import TIP_LINK
 from slipguard.arm.world import PIN_PASSES, SETTLE_STEPS, World
 from slipguard.constants import FRAME_DT, NOVEL_OBJECT, SUBSTEPS, TIP_STIFFNESS_N_PER_M
-from slipguard.messages import ArmState, ContactState, VelocityCommand
+from slipguard.messages import ArmState, ContactState
 from slipguard.sensor.core import REST_FRAMES
 
 GRAVITY = 9.81
@@ -297,7 +297,7 @@ def _force_between(client: int, a: int, b: int, link_a: int = -2) -> float:
     return float(sum(c[9] for c in points))
 
 
-class PartnerArmCore:
+class PartnerArmCore(ScenarioCore):
     """Steps the world one frame per command (PlaneArmCore's interface); the partner squeezes
     the object after the rest frames and then moves it about (§3.7)."""
 
@@ -324,17 +324,7 @@ class PartnerArmCore:
         self._dropped = False
         self._held = False
 
-    def close(self) -> None:
-        self.world.close()
-
-    # --- PlaneArmCore's interface -------------------------------------------------------
-    def start(self) -> tuple[ArmState, ContactState]:
-        """Frame 0, before any command."""
-        return self._step(np.zeros(3))
-
-    def on_command(self, cmd: VelocityCommand) -> tuple[ArmState, ContactState]:
-        """The next frame under `cmd` (its seq is the frame it answers)."""
-        return self._step(np.asarray(cmd.linear, float), np.asarray(cmd.angular, float))
+    # --- ScenarioCore's interface (start, on_command, close, dropped) -------------------
 
     @property
     def pinned_force(self) -> float:

@@ -281,16 +281,7 @@ class ServiceShell:
         def deliver(item: tuple[int, str, bytes]) -> None:
             self._deliver(key, kind, handler, deadline_ns, pass_key, item)
 
-        lane = self._inbox.lane(key, capacity, deliver)
-        push = self._inbox.push
-
-        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: copy and enqueue only
-            if sample.kind == zenoh.SampleKind.PUT:
-                push(
-                    lane, (time.perf_counter_ns(), str(sample.key_expr), sample.payload.to_bytes())
-                )
-
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
+        self._listen(key, self._inbox.lane(key, capacity, deliver))
 
     def subscribe_ordered(
         self,
@@ -313,16 +304,19 @@ class ServiceShell:
                 return
             self._deliver(item[1], route[0], route[1], None, False, item)
 
-        lane = self._inbox.lane(pattern, capacity, deliver)
+        self._listen(pattern, self._inbox.lane(pattern, capacity, deliver))
+
+    def _listen(self, key_expr: str, lane: _Lane) -> None:
+        """One zenoh subscriber whose callback (a zenoh thread) only copies into `lane`."""
         push = self._inbox.push
 
-        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: copy and enqueue only
+        def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
                 push(
                     lane, (time.perf_counter_ns(), str(sample.key_expr), sample.payload.to_bytes())
                 )
 
-        self._entities.append(self.session.declare_subscriber(pattern, on_sample))
+        self._entities.append(self.session.declare_subscriber(key_expr, on_sample))
 
     def _deliver(
         self,
