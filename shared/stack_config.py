@@ -60,6 +60,13 @@ class PredictorConfig(_Section, frozen=True, kw_only=True):
 
     registry: str = DEFAULT_REGISTRY
     models: list[str] = msgspec.field(default_factory=list)  # [] = every model in the registry
+    # "all": serve `models` at once; "trial": serve only each trial's model, loaded from the
+    # registry when the trial starts (campaigns over many models, one at a time)
+    serve: str = "all"
+
+    def __post_init__(self) -> None:
+        if self.serve not in ("all", "trial"):
+            raise ValueError(f"predictor serve {self.serve!r}; expected all or trial")
 
 
 class ControllerConfig(_Section, frozen=True, kw_only=True):

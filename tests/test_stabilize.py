@@ -124,3 +124,11 @@ def test_other_models_are_ignored_and_bad_config_rejected():
     assert ctl.on_prediction(pred(0, True, model="other"), 0) is None
     with pytest.raises(ValueError, match="delta"):
         StabilizerConfig(delta=0.0)
+
+
+def test_an_exit_without_any_slip_prediction_ends_after_the_no_slip_period():
+    ctl = make(no_slip_end_s=0.5)
+    cmds = run(ctl, [False] * 60)
+    modes = [c.mode for c in cmds]
+    assert modes[:50] == ["exit"] * 50  # the exit velocity for 0.5 s after contact
+    assert modes[50:] == ["done"] * 10 and cmds[50].linear == [0.0, 0.0, 0.0]

@@ -4,8 +4,10 @@ rules of §3.6, limits, and a watchdog. A pure core: messages and `now_ns` in, c
 v(t+1) = delta N(t) while slip is predicted at the configured horizon, else 0, where N(t) is
 the Wettels contact normal (toward the object) in the world frame. The controller becomes
 active on contact (tared Pdc over a threshold); once slip was first predicted it ends the trial
-after `no_slip_end_s` without slip or `trial_max_s` in all. A stale prediction stream or a lost
-predictor puts it in the stated safe mode (hold still) until fresh predictions return.
+after `no_slip_end_s` without slip or `trial_max_s` in all; if slip is never predicted during
+the exit, the trial ends `no_slip_end_s` after contact (the finger has left: a drop). A stale
+prediction stream or a lost predictor puts it in the stated safe mode (hold still) until fresh
+predictions return.
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ class Stabilizer:
         self._x: np.ndarray | None = None
         self._rotation = np.eye(3)
         self._normal: np.ndarray | None = None  # world frame, toward the object
+        self._exit_since = 0  # seq at which the exit motion began (contact)
         self._active_since: int | None = None  # seq at which stabilization began
         self._last_slip: int | None = None  # seq of the last slip prediction
         self._slip_since: int | None = None  # seq the current slip run began
@@ -133,9 +136,12 @@ class Stabilizer:
         if self.mode == "waiting":
             if not in_contact:
                 return np.zeros(3)
-            self.mode = "exit"
+            self.mode, self._exit_since = "exit", seq
         if self.mode == "exit":
             if not pred.slip:
+                if (seq - self._exit_since) * FRAME_DT >= c.no_slip_end_s:
+                    self.mode = "done"  # slip never predicted: the finger has long left (§3.6)
+                    return np.zeros(3)
                 return self.exit_velocity.copy()
             self.mode, self._active_since = "stabilize", seq
         if self.mode == "done":

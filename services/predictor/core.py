@@ -19,12 +19,16 @@ class PredictorCore:
     """Tares frames with the sensor's baseline and runs every served model on each frame."""
 
     def __init__(self, models: list[SlipModel]) -> None:
+        self.serve_only(models)
+        self.baseline: np.ndarray | None = None
+
+    def serve_only(self, models: list[SlipModel]) -> None:
+        """Serve exactly `models` from now on (history and rollback versions forgotten)."""
         self._models: dict[str, SlipModel] = {}
         self._history: dict[str, list[SlipModel]] = {}  # earlier versions, for rollback
         self._stream = StreamingPredictor()
         for model in models:
             self._serve(model)
-        self.baseline: np.ndarray | None = None
 
     @property
     def names(self) -> list[str]:

@@ -36,7 +36,8 @@ class PredictorService:
     def __init__(self, shell: ServiceShell, config: StackConfig) -> None:
         c = config.predictor
         self.shell, self.finger = shell, c.finger
-        models = load_registry(Path(c.registry), c.models or None)
+        self.registry, self.per_trial = Path(c.registry), c.serve == "trial"
+        models = [] if self.per_trial else load_registry(self.registry, c.models or None)
         self.core = PredictorCore(models)
         log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
         keys = shell.keys
@@ -65,6 +66,9 @@ class PredictorService:
         if req.payload is None:
             raise ValueError("a trial query needs a TrialSpec payload")
         spec = decode(TrialSpec, req.payload)
+        if self.per_trial and self.core.names != [spec.model]:
+            self.core.serve_only(load_registry(self.registry, [spec.model]))
+            self.shell.state["models"] = spec.model
         if spec.model not in self.core.names:
             raise LookupError(f"model {spec.model!r} is not served ({', '.join(self.core.names)})")
         self.core.reset()
@@ -92,11 +96,14 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--registry", help="model registry directory (default runs/models)")
     p.add_argument("--model", action="append", dest="models", help="serve only this, repeatable")
+    p.add_argument(
+        "--serve", choices=("all", "trial"), help="all models at once (default) or each trial's"
+    )
     p.set_defaults(run=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    flags = {"registry": args.registry, "models": args.models}
+    flags = {"registry": args.registry, "models": args.models, "serve": args.serve}
     return run_service(args, stack_config(args, "predictor", **flags), PredictorService)
 
 
