@@ -1,0 +1,355 @@
+"""Grip-stabilization campaigns (§3.6, §4.5): trials as data, S3 models, resumable results.
+
+A campaign is a list of TrialSpecs (object x feature x tau_f x repetition); each trial follows
+the S3 model trained without its object. The same specs run in-process (a process pool over
+the cores, `slipguard.runner.run_trial`) or through the four services in lockstep (stacks whose
+predictor serves each trial's model); for a seed both give the same table. Every finished trial
+is stored at once (a trace .npz, then one JSON line), so a stopped campaign resumes where it was.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import msgspec
+import numpy as np
+from msgspec import Meta
+
+from slipguard.constants import HORIZONS_FRAMES, OBJECTS, X_ELECTRODES, X_PDC
+from slipguard.messages import TrialResult, TrialSpec
+from slipguard.runner import Trace
+from slipguard.trials import exit_velocity
+
+FEATURES = ("single", "delta", "complex", "complex_delta", "spectral")
+
+
+class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    """The fixed-plane campaign of §3.6: every key optional (defaults: the paper's 1,750)."""
+
+    objects: list[str] = msgspec.field(default_factory=lambda: list(OBJECTS))
+    features: list[str] = msgspec.field(default_factory=lambda: list(FEATURES))
+    horizons: list[Annotated[int, Meta(ge=0)]] = msgspec.field(
+        default_factory=lambda: list(HORIZONS_FRAMES)
+    )
+    trials: Annotated[int, Meta(ge=1)] = 10  # per object, feature and horizon
+    seed: Annotated[int, Meta(ge=0)] = 0
+    pin_factor: Annotated[float, Meta(gt=0.0)] = 3.0
+    n_estimators: Annotated[int, Meta(ge=1)] = 50  # trees of the campaign's forests
+
+    def __post_init__(self) -> None:
+        if bad := [f for f in self.features if f not in FEATURES]:
+            raise ValueError(f"unknown feature(s) {bad}; known: {', '.join(FEATURES)}")
+        if bad := [o for o in self.objects if o not in OBJECTS]:
+            raise ValueError(f"unknown object(s) {bad}; known: {', '.join(OBJECTS)}")
+
+
+QUICK_PLANE = PlaneCampaign(
+    objects=["box", "tape"], features=["delta", "spectral"], horizons=[0, 10], trials=2,
+    n_estimators=10,
+)  # fmt: skip
+
+
+def model_for(feature: str, tau: int, obj: str) -> str:
+    """The registry name of the S3 model for `obj` (trained without it)."""
+    from slipguard.predictor.export import model_name
+
+    prefix = "band_energy-spectral" if feature == "spectral" else f"{feature}-forest"
+    return model_name(prefix, tau, "S3", obj)
+
+
+@dataclass(frozen=True)
+class PlannedTrial:
+    """One trial of a campaign and the labels its row is grouped by."""
+
+    spec: TrialSpec
+    feature: str
+    tau: int
+    repetition: int
+
+
+def plane_trials(c: PlaneCampaign) -> list[PlannedTrial]:
+    """Every trial of the campaign, numbered in a fixed order. Repetition r of an object meets
+    the same exit velocity and seed under every feature and horizon (a paired design)."""
+    out: list[PlannedTrial] = []
+    for i, obj in enumerate(c.objects):
+        for rep in range(c.trials):
+            seed = c.seed * 100_000 + i * 1000 + rep
+            velocity = exit_velocity(np.random.default_rng([c.seed, i, rep])).tolist()
+            for feature in c.features:
+                for tau in c.horizons:
+                    spec = TrialSpec(
+                        trial=len(out), scenario="plane", object=obj, seed=seed,
+                        model=model_for(feature, tau, obj), exit_velocity=velocity,
+                        pin_factor=c.pin_factor,
+                    )  # fmt: skip
+                    out.append(PlannedTrial(spec, feature, tau, rep))
+    return out
+
+
+def train_config(c: PlaneCampaign):
+    """The `slipguard train` config of every S3 model the campaign follows."""
+    from slipguard.predictor.train import ModelSpec, TrainConfig
+
+    forests = [
+        ModelSpec(
+            feature=f,
+            params={"n_estimators": c.n_estimators},
+            horizons=list(c.horizons),
+            strategy="S3",
+            objects=list(c.objects),
+        )  # fmt: skip
+        for f in c.features
+        if f != "spectral"
+    ]
+    spectral = [
+        ModelSpec(
+            classifier="spectral", horizons=list(c.horizons), strategy="S3", objects=list(c.objects)
+        )  # fmt: skip
+        for f in c.features
+        if f == "spectral"
+    ]
+    return TrainConfig(seed=c.seed, models=forests + spectral)
+
+
+def ensure_models(c: PlaneCampaign, dataset: Path, registry: Path) -> list[str]:
+    """Train the campaign's models that the registry does not hold yet; returns their names."""
+    from slipguard.predictor.export import TrainingData, train_to_registry
+    from slipguard.predictor.models import Registry
+    from slipguard.predictor.train import plan_jobs
+
+    data = TrainingData(dataset)
+    reg = Registry(registry)
+    have = set(reg.names())
+    jobs = [j for j in plan_jobs(train_config(c), data.objects) if j.name not in have]
+    config = train_config(c)
+    if jobs:
+        train_to_registry(jobs, data, reg, config.seed, 2)
+    return [j.name for j in jobs]
+
+
+# --- records ------------------------------------------------------------------------------------
+def trace_arrays(trace: Trace, model: str) -> dict[str, np.ndarray]:
+    """Per-frame arrays of a trial (experiment_stats' record format): tared Pdc, tip, contact
+    normal in the world (Wettels, NaN where unknown), command, mode, the followed model's
+    probability and class, object position."""
+    from slipguard.controller.normal import contact_normal
+    from slipguard.geometry import quat_to_matrix
+
+    frames = sorted(trace.frames, key=lambda f: f.seq)
+    arm = {a.seq: a for a in trace.arm}
+    n = len(trace.commands)
+    x = np.array([f.vector() for f in frames[:n]])
+    base = np.asarray(trace.baseline.values) if trace.baseline is not None else x[0]
+    normal = np.full((n, 3), np.nan)
+    for k in range(n):
+        nk = contact_normal(x[k, X_ELECTRODES], base[X_ELECTRODES])
+        if nk is not None:
+            normal[k] = quat_to_matrix(np.asarray(arm[k].tip_orientation)) @ nk
+    prob, slip = np.full(n, np.nan), np.zeros(n, bool)
+    for p in trace.predictions:
+        if p.model == model and p.seq < n:
+            prob[p.seq], slip[p.seq] = p.probability, p.slip
+    commands = sorted(trace.commands, key=lambda c: c.seq)
+    return {
+        "pdc": x[:, X_PDC] - base[X_PDC],
+        "tip": np.array([arm[k].tip_position for k in range(n)]),
+        "normal": normal,
+        "cmd": np.array([c.linear for c in commands]),
+        "mode": np.array([c.mode for c in commands]),
+        "probability": prob,
+        "slip": slip,
+        "object": np.array([arm[k].object_position or [np.nan] * 3 for k in range(n)]),
+    }
+
+
+def result_row(planned: PlannedTrial, result: TrialResult) -> dict:
+    """The campaign's JSON line of one trial."""
+    s = planned.spec
+    return {
+        "trial": s.trial, "scenario": s.scenario, "object": s.object, "feature": planned.feature,
+        "tau": planned.tau, "repetition": planned.repetition, "model": s.model, "seed": s.seed,
+        "ramp": s.ramp, "dropped": result.dropped, "end": result.end, "frames": result.frames,
+        "pinned_force": result.pinned_force,
+    }  # fmt: skip
+
+
+class ResultStore:
+    """`<dir>/results.jsonl` (one line per finished trial) and `<dir>/traces/<trial>.npz`."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        (self.root / "traces").mkdir(parents=True, exist_ok=True)
+        self.path = self.root / "results.jsonl"
+        self._drop_cut_tail()
+
+    def _drop_cut_tail(self) -> None:
+        """A kill mid-write leaves a last line without its newline: drop it (that trial reruns)."""
+        if not self.path.exists():
+            return
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with open(self.path, "r+b") as f:
+                f.truncate(data.rfind(b"\n") + 1)
+
+    def rows(self) -> list[dict]:
+        """Every complete row (a line cut short by a kill is ignored)."""
+        if not self.path.exists():
+            return []
+        rows = []
+        for line in self.path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+        return rows
+
+    def done(self) -> set[int]:
+        return {r["trial"] for r in self.rows()}
+
+    def add(self, row: dict, arrays: dict[str, np.ndarray]) -> None:
+        """Store the trace, then the row (so a row never points at a missing trace)."""
+        final = self.root / "traces" / f"{row['trial']:05d}.npz"
+        tmp = final.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, final)
+        with open(self.path, "a") as f:
+            f.write(json.dumps(row, sort_keys=True) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def trace(self, trial: int) -> dict[str, np.ndarray]:
+        with np.load(self.root / "traces" / f"{trial:05d}.npz") as z:
+            return {k: z[k] for k in z.files}
+
+
+# --- running ------------------------------------------------------------------------------------
+_MODELS: dict[str, object] = {}  # per worker process: loaded models by name
+
+
+def _in_process(job: tuple[PlannedTrial, str]) -> tuple[dict, dict[str, np.ndarray]]:
+    """One trial in a worker: the S3 model alone, as the stack's predictor serves it."""
+    from slipguard.predictor.core import PredictorCore
+    from slipguard.predictor.runtime import load_registry
+    from slipguard.runner import run_trial
+
+    planned, registry = job
+    name = planned.spec.model
+    if name not in _MODELS:
+        _MODELS.clear()  # trials come grouped by model order; keep one loaded
+        _MODELS[name] = load_registry(Path(registry), [name])[0]
+    trace = run_trial(planned.spec, PredictorCore([_MODELS[name]]))
+    return result_row(planned, trace.result), trace_arrays(trace, name)
+
+
+def run_in_process(
+    todo: list[PlannedTrial],
+    registry: Path,
+    store: ResultStore,
+    workers: int = 2,
+    progress: bool = True,
+) -> None:
+    """Run `todo` over a spawn pool of `workers` processes, storing each trial as it ends."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    jobs = [(p, str(registry)) for p in todo]
+    bar = tqdm(total=len(jobs), desc="trials", unit="trial", disable=not progress)
+    if workers <= 1:
+        for job in jobs:
+            store.add(*_in_process(job))
+            bar.update()
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for row, arrays in pool.imap_unordered(_in_process, jobs):
+                store.add(row, arrays)
+                bar.update()
+    bar.close()
+
+
+def run_lockstep(
+    todo: list[PlannedTrial],
+    registry: Path,
+    store: ResultStore,
+    stacks: int = 1,
+    progress: bool = True,
+    log_dir: Path | None = None,
+) -> None:
+    """Run `todo` through `stacks` stacks of the four services (lockstep, each predictor
+    serving only its trial's model), one driver thread per stack."""
+    import queue
+    import threading
+
+    from tqdm import tqdm
+
+    pending: queue.Queue[PlannedTrial] = queue.Queue()
+    for p in todo:
+        pending.put(p)
+    bar = tqdm(total=len(todo), desc="trials", unit="trial", disable=not progress)
+    lock, errors = threading.Lock(), []
+
+    def drive(k: int) -> None:
+        try:
+            with lockstep_stack(registry, k, log_dir) as driver:
+                while True:
+                    try:
+                        planned = pending.get_nowait()
+                    except queue.Empty:
+                        return
+                    result = driver.run(planned.spec)
+                    arrays = trace_arrays(driver.trace, planned.spec.model)
+                    with lock:
+                        store.add(result_row(planned, result), arrays)
+                        bar.update()
+        except Exception as err:  # reported after the other stacks finished
+            errors.append(err)
+
+    threads = [threading.Thread(target=drive, args=(k,)) for k in range(stacks)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    bar.close()
+    if errors:
+        raise errors[0]
+
+
+def lockstep_stack(registry: Path, index: int = 0, log_dir: Path | None = None):
+    """A context manager: the four services (serving each trial's model) and a recording driver."""
+    import contextlib
+    import tempfile
+
+    import zenoh
+
+    from slipguard.bus.config import zenoh_config
+    from slipguard.bus.keys import Keys
+    from slipguard.driver import StackDriver
+    from slipguard.launcher import Launcher, plan_stack, slipguard_stack
+
+    @contextlib.contextmanager
+    def stack():
+        config = Path(tempfile.mkdtemp(prefix="slipguard-campaign-")) / "stack.toml"
+        config.write_text(f'[predictor]\nregistry = "{registry}"\nserve = "trial"\n')
+        plan = plan_stack(slipguard_stack(config, "lockstep"), prefix=f"slipguard/campaign{index}")
+        log = open((log_dir or config.parent) / f"stack{index}.log", "w")  # noqa: SIM115
+        launcher = Launcher(plan, out=log)
+        launcher.start()
+        try:
+            with zenoh.open(zenoh_config("client", [], [plan.endpoint])) as session:
+                sub = launcher.watch(session)
+                launcher.wait_ready(60.0)
+                driver = StackDriver(session, Keys(plan.prefix), record=True)
+                try:
+                    yield driver
+                finally:
+                    driver.close()
+                    sub.undeclare()
+        finally:
+            launcher.stop()
+            log.close()
+
+    return stack()
