@@ -20,11 +20,10 @@ import numpy as np
 from msgspec import Meta
 
 from slipguard.constants import HORIZONS_FRAMES, OBJECTS, X_ELECTRODES, X_PDC
+from slipguard.experiment_stats import FEATURES
 from slipguard.messages import TrialResult, TrialSpec
 from slipguard.runner import Trace
 from slipguard.trials import exit_velocity
-
-FEATURES = ("single", "delta", "complex", "complex_delta", "spectral")
 
 
 class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
