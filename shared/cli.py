@@ -125,6 +125,7 @@ EXTERNAL = {
     "models": "slipguard.models_cli",
     "record": "slipguard.record",
     "demo": "slipguard.demo",
+    "experiment": "slipguard.experiment_cli",
 }
 
 

@@ -19,7 +19,14 @@ import msgspec
 import numpy as np
 from msgspec import Meta
 
-from slipguard.constants import HORIZONS_FRAMES, OBJECTS, X_ELECTRODES, X_PDC
+from slipguard.constants import (
+    HORIZONS_FRAMES,
+    NO_SLIP_END_S,
+    OBJECTS,
+    TRIAL_MAX_S,
+    X_ELECTRODES,
+    X_PDC,
+)
 from slipguard.experiment_stats import FEATURES
 from slipguard.messages import TrialResult, TrialSpec
 from slipguard.runner import Trace
@@ -38,6 +45,8 @@ class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_
     seed: Annotated[int, Meta(ge=0)] = 0
     pin_factor: Annotated[float, Meta(gt=0.0)] = 3.0
     n_estimators: Annotated[int, Meta(ge=1)] = 50  # trees of the campaign's forests
+    no_slip_end_s: Annotated[float, Meta(gt=0.0)] = NO_SLIP_END_S  # §3.6 ending rules
+    trial_max_s: Annotated[float, Meta(gt=0.0)] = TRIAL_MAX_S
 
     def __post_init__(self) -> None:
         if bad := [f for f in self.features if f not in FEATURES]:
@@ -83,7 +92,8 @@ def plane_trials(c: PlaneCampaign) -> list[PlannedTrial]:
                     spec = TrialSpec(
                         trial=len(out), scenario="plane", object=obj, seed=seed,
                         model=model_for(feature, tau, obj), exit_velocity=velocity,
-                        pin_factor=c.pin_factor,
+                        pin_factor=c.pin_factor, no_slip_end_s=c.no_slip_end_s,
+                        trial_max_s=c.trial_max_s,
                     )  # fmt: skip
                     out.append(PlannedTrial(spec, feature, tau, rep))
     return out

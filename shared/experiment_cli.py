@@ -1,0 +1,118 @@
+"""`slipguard experiment plane`: the fixed-plane campaign of §3.6 end to end (issue 5).
+
+Collects the training dataset (unless given), trains the campaign's S3 models (once), runs the
+trials through the four services in lockstep (or in-process with --in-process), storing each as
+it ends, and writes the results: success per object (Fig. 11), mean +- std over objects
+(Fig. 13), a Kruskal-Wallis H-test across horizons per feature (§4.5) and one trial's trace
+(Fig. 12). Run it again with the same arguments to resume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from slipguard.config import ConfigError, load_config
+from slipguard.experiment import (
+    QUICK_PLANE,
+    PlaneCampaign,
+    ResultStore,
+    ensure_models,
+    plane_trials,
+    run_in_process,
+    run_lockstep,
+)
+
+
+def plane_report(c: PlaneCampaign, store: ResultStore) -> str:
+    """Tables (Markdown) and figures of the stored rows; returns the Markdown."""
+    from slipguard import experiment_plots as plots
+    from slipguard import experiment_stats as st
+
+    rows = [r for r in store.rows() if r["scenario"] == "plane"]
+    rates = st.success_rates(rows)
+    summary = st.mean_std_over_objects(rates)
+    plots.plot_success_per_object(rates, store.root / "fig11_success_per_object.png")
+    plots.plot_success_mean_std(summary, store.root / "fig13_success_mean_std.png")
+    shown = trace_trial(rows)
+    plots.plot_trial_trace(
+        store.trace(shown["trial"]),
+        store.root / "fig12_trace.png",
+        title=f"trial {shown['trial']}: {shown['object']}, {shown['feature']}, "
+        f"tau {shown['tau']}, {'dropped' if shown['dropped'] else 'held'}",
+    )
+    parts = [
+        f"# Fixed-plane stabilization ({len(rows)} trials)",
+        "## Success rate per object (%, held / trials)",
+        st.success_table_md(rates),
+        "## Mean ± std over objects (%)",
+        st.mean_std_table_md(summary),
+        "## Kruskal-Wallis H-test across horizons, per feature",
+        st.kruskal_table_md(st.kruskal_by_feature(rows)),
+        "![Fig. 11](fig11_success_per_object.png)\n\n![Fig. 13](fig13_success_mean_std.png)"
+        "\n\n![Fig. 12](fig12_trace.png)",
+    ]
+    text = "\n\n".join(parts) + "\n"
+    (store.root / "report.md").write_text(text)
+    return text
+
+
+def trace_trial(rows: list[dict]) -> dict:
+    """The trial to plot as Fig. 12: the paper's (delta, longest horizon) held, if any."""
+    taus = sorted({r["tau"] for r in rows})
+
+    def rank(r: dict) -> tuple:
+        return (r["feature"] != "delta", r["tau"] != taus[-1], r["dropped"], r["trial"])
+
+    return min(rows, key=rank)
+
+
+def run_plane(args: argparse.Namespace) -> int:
+    if args.quick and args.config:
+        raise ConfigError("--quick and --config exclude each other")
+    c = QUICK_PLANE if args.quick else load_config(PlaneCampaign, args.config)
+    out = args.out
+    dataset = args.dataset or out / "dataset"
+    if args.dataset is None:
+        from slipguard.collect import collect
+        from slipguard.config import QUICK_COLLECT, CollectConfig
+
+        collect(dataset, seed=c.seed, config=QUICK_COLLECT if args.quick else CollectConfig())
+    start = time.perf_counter()
+    trained = ensure_models(c, dataset, out / "models")
+    if trained:
+        print(f"trained {len(trained)} models in {time.perf_counter() - start:.0f} s")
+    store = ResultStore(out / "plane")
+    planned = plane_trials(c)
+    done = store.done()
+    todo = [p for p in planned if p.spec.trial not in done]
+    print(f"{len(planned)} trials, {len(done)} stored, {len(todo)} to run "
+          f"({'in-process' if args.in_process else 'through the services, lockstep'})")  # fmt: skip
+    start = time.perf_counter()
+    if args.in_process:
+        run_in_process(todo, out / "models", store, workers=args.workers)
+    else:
+        run_lockstep(todo, out / "models", store, stacks=args.workers, log_dir=store.root)
+    print(plane_report(c, store))
+    print(f"{len(todo)} trials in {time.perf_counter() - start:.0f} s; report: "
+          f"{store.root / 'report.md'}")  # fmt: skip
+    return 0
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard experiment plane`."""
+    p = sub.add_parser(
+        "experiment",
+        help="grip-stabilization campaigns on the simulated rig (§3.6 fixed plane)",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    which = p.add_subparsers(dest="campaign", required=True, metavar="CAMPAIGN")
+    plane = which.add_parser("plane", help="the fixed-plane campaign (§3.6, Fig. 11-13)")
+    plane.add_argument("--out", type=Path, default=Path("runs/plane"), help="campaign directory")
+    plane.add_argument("--quick", action="store_true", help="a small campaign (tests, demos)")
+    plane.add_argument("--config", type=Path, help="TOML campaign settings (PlaneCampaign keys)")
+    plane.add_argument("--dataset", type=Path, help="training dataset (default: collect one)")
+    plane.add_argument("--in-process", action="store_true", help="compose the cores directly")
+    plane.add_argument("--workers", type=int, default=2, help="processes or stacks (default 2)")
+    plane.set_defaults(run=run_plane)

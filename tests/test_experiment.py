@@ -1,0 +1,105 @@
+"""Campaigns: a small fixed-plane campaign through the four services equals the in-process one;
+a killed and resumed campaign gives the uninterrupted table."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from slipguard.collect import collect
+from slipguard.config import QUICK_COLLECT
+from slipguard.experiment import (
+    PlaneCampaign,
+    ResultStore,
+    ensure_models,
+    plane_trials,
+    run_in_process,
+    run_lockstep,
+)
+from slipguard.experiment_stats import success_rates
+
+SMALL = PlaneCampaign(
+    objects=["box"], features=["delta", "spectral"], horizons=[0, 10], trials=1,
+    n_estimators=10, no_slip_end_s=1.0, trial_max_s=3.0,
+)  # fmt: skip
+TOML = """objects = ["box", "tape"]
+features = ["delta"]
+horizons = [0, 10]
+trials = 2
+n_estimators = 10
+no_slip_end_s = 1.0
+trial_max_s = 2.0
+"""
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    root = tmp_path_factory.mktemp("campaign")
+    collect(root / "dataset", seed=0, config=QUICK_COLLECT, workers=2, progress=False)
+    assert len(ensure_models(SMALL, root / "dataset", root / "models")) == 4
+    assert ensure_models(SMALL, root / "dataset", root / "models") == []  # kept, not retrained
+    return root
+
+
+def table(store: ResultStore) -> list[tuple]:
+    return sorted((r["trial"], r["object"], r["feature"], r["tau"], r["dropped"], r["end"],
+                   r["frames"]) for r in store.rows())  # fmt: skip
+
+
+def test_campaign_through_the_services_equals_the_in_process_campaign(campaign):
+    planned = plane_trials(SMALL)
+    assert len(planned) == 4 and len({p.spec.model for p in planned}) == 4
+    assert len({tuple(p.spec.exit_velocity) for p in planned}) == 1  # paired across models
+    local, stacked = ResultStore(campaign / "inproc"), ResultStore(campaign / "lockstep")
+    run_in_process(planned, campaign / "models", local, workers=2, progress=False)
+    run_lockstep(planned, campaign / "models", stacked, stacks=1, progress=False)
+    assert table(local) == table(stacked)
+    assert len(table(local)) == 4
+    assert success_rates(local.rows()) == success_rates(stacked.rows())
+    for p in planned:  # the traces agree frame by frame too
+        a, b = local.trace(p.spec.trial), stacked.trace(p.spec.trial)
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])  # NaN equals NaN here
+
+
+def run_cli(out, dataset, config):
+    cmd = [sys.executable, "-m", "slipguard", "experiment", "plane", "--out", str(out),
+           "--dataset", str(dataset), "--config", str(config), "--in-process"]  # fmt: skip
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_a_killed_campaign_resumes_to_the_uninterrupted_table(campaign, tmp_path):
+    config = tmp_path / "campaign.toml"
+    config.write_text(TOML)
+    whole = run_cli(tmp_path / "whole", campaign / "dataset", config)
+    out, err = whole.communicate(timeout=600)
+    assert whole.returncode == 0, err[-2000:]
+    assert (
+        "Kruskal-Wallis" in out and (tmp_path / "whole/plane/fig11_success_per_object.png").exists()
+    )
+    part = run_cli(tmp_path / "resumed", campaign / "dataset", config)
+    results = tmp_path / "resumed/plane/results.jsonl"
+    deadline = time.monotonic() + 300
+    while not (results.exists() and results.read_text().count("\n") >= 2):
+        assert time.monotonic() < deadline and part.poll() is None
+        time.sleep(0.1)
+    os.kill(part.pid, signal.SIGKILL)  # mid-campaign, possibly mid-write
+    part.wait()
+    stored = ResultStore(tmp_path / "resumed/plane").done()
+    assert 2 <= len(stored) < 8
+    again = run_cli(tmp_path / "resumed", campaign / "dataset", config)
+    out2, err2 = again.communicate(timeout=600)
+    assert again.returncode == 0, err2[-2000:]
+    assert f"{len(stored)} stored" in out2
+    assert table(ResultStore(tmp_path / "resumed/plane")) == table(
+        ResultStore(tmp_path / "whole/plane")
+    )
+    assert (
+        out2.split("# Fixed-plane")[1].split("![Fig")[0]
+        == out.split("# Fixed-plane")[1].split("![Fig")[0]
+    )
