@@ -22,6 +22,7 @@ from msgspec import Meta
 from slipguard.constants import (
     HORIZONS_FRAMES,
     NO_SLIP_END_S,
+    NOVEL_OBJECT,
     OBJECTS,
     TRIAL_MAX_S,
     X_ELECTRODES,
@@ -30,7 +31,9 @@ from slipguard.constants import (
 from slipguard.experiment_stats import FEATURES
 from slipguard.messages import TrialResult, TrialSpec
 from slipguard.runner import Trace
-from slipguard.trials import exit_velocity
+from slipguard.trials import exit_velocity, partner_trial
+
+PARTNER_RAMP = 0.05  # m/s^2: delta(t) = 0.02 m/s + 0.05 m/s^2 x time in slip (§4.6, capped)
 
 
 class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
@@ -61,12 +64,42 @@ QUICK_PLANE = PlaneCampaign(
 )  # fmt: skip
 
 
-def model_for(feature: str, tau: int, obj: str) -> str:
-    """The registry name of the S3 model for `obj` (trained without it)."""
+class PartnerCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    """The human-partner campaign of §3.7/§4.6: the novel cup, S2 models (trained on all seven
+    objects, none of which is the cup), constant and ramped delta(t)."""
+
+    object: str = NOVEL_OBJECT
+    features: list[str] = msgspec.field(default_factory=lambda: list(FEATURES))
+    horizons: list[Annotated[int, Meta(ge=0)]] = msgspec.field(
+        default_factory=lambda: list(HORIZONS_FRAMES)
+    )
+    ramps: list[Annotated[float, Meta(ge=0.0)]] = msgspec.field(
+        default_factory=lambda: [0.0, PARTNER_RAMP]
+    )
+    trials: Annotated[int, Meta(ge=1)] = 3  # the paper repeated each predictor three times
+    seed: Annotated[int, Meta(ge=0)] = 0
+    squeeze_factor: Annotated[float, Meta(gt=0.0)] = 3.0  # the partner's squeeze / hold force
+    n_estimators: Annotated[int, Meta(ge=1)] = 50
+    no_slip_end_s: Annotated[float, Meta(gt=0.0)] = NO_SLIP_END_S
+    trial_max_s: Annotated[float, Meta(gt=0.0)] = TRIAL_MAX_S
+
+    def __post_init__(self) -> None:
+        if bad := [f for f in self.features if f not in FEATURES]:
+            raise ValueError(f"unknown feature(s) {bad}; known: {', '.join(FEATURES)}")
+
+
+QUICK_PARTNER = PartnerCampaign(
+    features=["delta", "spectral"], horizons=[0, 10], trials=1, n_estimators=10
+)  # fmt: skip
+
+
+def model_for(feature: str, tau: int, obj: str | None = None) -> str:
+    """The registry name of the S3 model for `obj` (trained without it), or with no object the
+    S2 model (trained on every object)."""
     from slipguard.predictor.export import model_name
 
     prefix = "band_energy-spectral" if feature == "spectral" else f"{feature}-forest"
-    return model_name(prefix, tau, "S3", obj)
+    return model_name(prefix, tau, "S2" if obj is None else "S3", obj)
 
 
 @dataclass(frozen=True)
@@ -99,32 +132,45 @@ def plane_trials(c: PlaneCampaign) -> list[PlannedTrial]:
     return out
 
 
-def train_config(c: PlaneCampaign):
-    """The `slipguard train` config of every S3 model the campaign follows."""
+def train_config(c: PlaneCampaign | PartnerCampaign):
+    """The `slipguard train` config of every model the campaign follows (S3 per object for the
+    plane, S2 for the partner's novel object)."""
     from slipguard.predictor.train import ModelSpec, TrainConfig
 
-    forests = [
-        ModelSpec(
-            feature=f,
-            params={"n_estimators": c.n_estimators},
-            horizons=list(c.horizons),
-            strategy="S3",
-            objects=list(c.objects),
-        )  # fmt: skip
-        for f in c.features
-        if f != "spectral"
-    ]
-    spectral = [
-        ModelSpec(
-            classifier="spectral", horizons=list(c.horizons), strategy="S3", objects=list(c.objects)
-        )  # fmt: skip
-        for f in c.features
+    where = (
+        {"strategy": "S3", "objects": list(c.objects)}
+        if isinstance(c, PlaneCampaign)
+        else {"strategy": "S2"}
+    )
+    models = [
+        ModelSpec(classifier="spectral", horizons=list(c.horizons), **where)
         if f == "spectral"
+        else ModelSpec(
+            feature=f, params={"n_estimators": c.n_estimators}, horizons=list(c.horizons), **where
+        )  # fmt: skip
+        for f in c.features
     ]
-    return TrainConfig(seed=c.seed, models=forests + spectral)
+    return TrainConfig(seed=c.seed, models=models)
 
 
-def ensure_models(c: PlaneCampaign, dataset: Path, registry: Path) -> list[str]:
+def partner_trials(c: PartnerCampaign) -> list[PlannedTrial]:
+    """Every partner trial; repetition r meets the same partner motion (seed) under every
+    feature, horizon and ramp."""
+    out: list[PlannedTrial] = []
+    for rep in range(c.trials):
+        for feature in c.features:
+            for tau in c.horizons:
+                for ramp in c.ramps:
+                    spec = partner_trial(
+                        len(out), c.object, model_for(feature, tau), seed=c.seed * 1000 + rep,
+                        ramp=ramp, pin_factor=c.squeeze_factor, no_slip_end_s=c.no_slip_end_s,
+                        trial_max_s=c.trial_max_s,
+                    )  # fmt: skip
+                    out.append(PlannedTrial(spec, feature, tau, rep))
+    return out
+
+
+def ensure_models(c: PlaneCampaign | PartnerCampaign, dataset: Path, registry: Path) -> list[str]:
     """Train the campaign's models that the registry does not hold yet; returns their names."""
     from slipguard.predictor.export import TrainingData, train_to_registry
     from slipguard.predictor.models import Registry
@@ -172,13 +218,33 @@ def trace_arrays(trace: Trace, model: str) -> dict[str, np.ndarray]:
         "probability": prob,
         "slip": slip,
         "object": np.array([arm[k].object_position or [np.nan] * 3 for k in range(n)]),
+        **partner_arrays([arm[k] for k in range(n)]),
     }
 
 
-def result_row(planned: PlannedTrial, result: TrialResult) -> dict:
-    """The campaign's JSON line of one trial."""
-    s = planned.spec
+def partner_arrays(states: list) -> dict[str, np.ndarray]:
+    """The partner's finger, its commanded velocity and the frames where that velocity changes
+    (its moves, for reaction times), when the arm reported them (§3.7); else nothing."""
+    if not states or states[0].partner_position is None:
+        return {}
+    velocity = np.array([s.partner_velocity for s in states])
+    changed = np.linalg.norm(np.diff(velocity, axis=0), axis=1) > 1e-9
     return {
+        "partner": np.array([s.partner_position for s in states]),
+        "partner_velocity": velocity,
+        "onsets": np.flatnonzero(changed) + 1,
+    }
+
+
+def result_row(planned: PlannedTrial, result: TrialResult, arrays: dict) -> dict:
+    """The campaign's JSON line of one trial (with the partner measures of §3.7 trials)."""
+    s = planned.spec
+    metrics = {}
+    if s.scenario == "partner":
+        from slipguard.experiment_stats import partner_metrics
+
+        metrics = {k: (None if v != v else v) for k, v in partner_metrics(arrays).items()}
+    return {**metrics,
         "trial": s.trial, "scenario": s.scenario, "object": s.object, "feature": planned.feature,
         "tau": planned.tau, "repetition": planned.repetition, "model": s.model, "seed": s.seed,
         "ramp": s.ramp, "dropped": result.dropped, "end": result.end, "frames": result.frames,
@@ -251,7 +317,8 @@ def _in_process(job: tuple[PlannedTrial, str]) -> tuple[dict, dict[str, np.ndarr
         _MODELS.clear()  # trials come grouped by model order; keep one loaded
         _MODELS[name] = load_registry(Path(registry), [name])[0]
     trace = run_trial(planned.spec, PredictorCore([_MODELS[name]]))
-    return result_row(planned, trace.result), trace_arrays(trace, name)
+    arrays = trace_arrays(trace, name)
+    return result_row(planned, trace.result, arrays), arrays
 
 
 def run_in_process(
@@ -312,7 +379,7 @@ def run_lockstep(
                     result = driver.run(planned.spec)
                     arrays = trace_arrays(driver.trace, planned.spec.model)
                     with lock:
-                        store.add(result_row(planned, result), arrays)
+                        store.add(result_row(planned, result, arrays), arrays)
                         bar.update()
         except Exception as err:  # reported after the other stacks finished
             errors.append(err)

@@ -1,10 +1,13 @@
-"""`slipguard experiment plane`: the fixed-plane campaign of §3.6 end to end (issue 5).
+"""`slipguard experiment plane|partner`: the stabilization campaigns of §3.6 and §3.7.
 
-Collects the training dataset (unless given), trains the campaign's S3 models (once), runs the
-trials through the four services in lockstep (or in-process with --in-process), storing each as
-it ends, and writes the results: success per object (Fig. 11), mean +- std over objects
-(Fig. 13), a Kruskal-Wallis H-test across horizons per feature (§4.5) and one trial's trace
-(Fig. 12). Run it again with the same arguments to resume.
+Collects the training dataset (unless given), trains the campaign's models (once: S3 per
+object for the plane, S2 for the partner's novel cup), runs the trials through the four
+services in lockstep (or in-process with --in-process), storing each as it ends, and writes
+the results. plane: success per object (Fig. 11), mean +- std over objects (Fig. 13), a
+Kruskal-Wallis H-test across horizons per feature (§4.5), one trial's trace (Fig. 12).
+partner: drop rate, object displacement, reaction time to the partner's moves and oscillation
+per feature, horizon and delta(t) (§4.6, measured instead of judged). Run it again with the
+same arguments to resume.
 """
 
 from __future__ import annotations
@@ -15,17 +18,20 @@ from pathlib import Path
 
 from slipguard.config import ConfigError, load_config
 from slipguard.experiment import (
+    QUICK_PARTNER,
     QUICK_PLANE,
+    PartnerCampaign,
     PlaneCampaign,
     ResultStore,
     ensure_models,
+    partner_trials,
     plane_trials,
     run_in_process,
     run_lockstep,
 )
 
 
-def plane_report(c: PlaneCampaign, store: ResultStore) -> str:
+def plane_report(store: ResultStore) -> str:
     """Tables (Markdown) and figures of the stored rows; returns the Markdown."""
     from slipguard import experiment_plots as plots
     from slipguard import experiment_stats as st
@@ -68,11 +74,43 @@ def trace_trial(rows: list[dict]) -> dict:
     return min(rows, key=rank)
 
 
-def run_plane(args: argparse.Namespace) -> int:
+def partner_report(store: ResultStore) -> str:
+    """The partner table (Markdown), its summary plot and one trial's trace."""
+    from slipguard import experiment_plots as plots
+    from slipguard import experiment_stats as st
+
+    rows = [r for r in store.rows() if r["scenario"] == "partner"]
+    summary = st.partner_summary(rows)
+    plots.plot_partner_summary(summary, store.root / "partner_summary.png")
+    shown = trace_trial(rows)
+    plots.plot_trial_trace(
+        store.trace(shown["trial"]),
+        store.root / "partner_trace.png",
+        title=f"partner trial {shown['trial']}: {shown['object']}, {shown['feature']}, "
+        f"tau {shown['tau']}, ramp {shown['ramp']:g}",
+    )
+    parts = [
+        f"# Human-partner stabilization ({len(rows)} trials, {rows[0]['object']})",
+        st.partner_table_md(summary),
+        "![partner summary](partner_summary.png)\n\n![a partner trial](partner_trace.png)",
+    ]
+    text = "\n\n".join(parts) + "\n"
+    (store.root / "report.md").write_text(text)
+    return text
+
+
+CAMPAIGNS = {  # name: (settings type, quick settings, trials, report)
+    "plane": (PlaneCampaign, QUICK_PLANE, plane_trials, plane_report),
+    "partner": (PartnerCampaign, QUICK_PARTNER, partner_trials, partner_report),
+}
+
+
+def run_campaign(args: argparse.Namespace) -> int:
+    kind, quick, make_trials, report = CAMPAIGNS[args.campaign]
     if args.quick and args.config:
         raise ConfigError("--quick and --config exclude each other")
-    c = QUICK_PLANE if args.quick else load_config(PlaneCampaign, args.config)
-    out = args.out
+    c = quick if args.quick else load_config(kind, args.config)
+    out = args.out or Path("runs") / args.campaign
     dataset = args.dataset or out / "dataset"
     if args.dataset is None:
         from slipguard.collect import collect
@@ -83,8 +121,8 @@ def run_plane(args: argparse.Namespace) -> int:
     trained = ensure_models(c, dataset, out / "models")
     if trained:
         print(f"trained {len(trained)} models in {time.perf_counter() - start:.0f} s")
-    store = ResultStore(out / "plane")
-    planned = plane_trials(c)
+    store = ResultStore(out / args.campaign)
+    planned = make_trials(c)
     done = store.done()
     todo = [p for p in planned if p.spec.trial not in done]
     print(f"{len(planned)} trials, {len(done)} stored, {len(todo)} to run "
@@ -94,7 +132,7 @@ def run_plane(args: argparse.Namespace) -> int:
         run_in_process(todo, out / "models", store, workers=args.workers)
     else:
         run_lockstep(todo, out / "models", store, stacks=args.workers, log_dir=store.root)
-    print(plane_report(c, store))
+    print(report(store))
     print(f"{len(todo)} trials in {time.perf_counter() - start:.0f} s; report: "
           f"{store.root / 'report.md'}")  # fmt: skip
     return 0
@@ -108,11 +146,14 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         description=__doc__.split("\n\n", 1)[1],
     )
     which = p.add_subparsers(dest="campaign", required=True, metavar="CAMPAIGN")
-    plane = which.add_parser("plane", help="the fixed-plane campaign (§3.6, Fig. 11-13)")
-    plane.add_argument("--out", type=Path, default=Path("runs/plane"), help="campaign directory")
-    plane.add_argument("--quick", action="store_true", help="a small campaign (tests, demos)")
-    plane.add_argument("--config", type=Path, help="TOML campaign settings (PlaneCampaign keys)")
-    plane.add_argument("--dataset", type=Path, help="training dataset (default: collect one)")
-    plane.add_argument("--in-process", action="store_true", help="compose the cores directly")
-    plane.add_argument("--workers", type=int, default=2, help="processes or stacks (default 2)")
-    plane.set_defaults(run=run_plane)
+    helps = {"plane": "the fixed-plane campaign (§3.6, Fig. 11-13)",
+             "partner": "the human-partner campaign (§3.7, §4.6)"}  # fmt: skip
+    for name, (kind, *_) in CAMPAIGNS.items():
+        c = which.add_parser(name, help=helps[name], description=kind.__doc__)
+        c.add_argument("--out", type=Path, help=f"campaign directory (default runs/{name})")
+        c.add_argument("--quick", action="store_true", help="a small campaign (tests, demos)")
+        c.add_argument("--config", type=Path, help=f"TOML campaign settings ({kind.__name__})")
+        c.add_argument("--dataset", type=Path, help="training dataset (default: collect one)")
+        c.add_argument("--in-process", action="store_true", help="compose the cores directly")
+        c.add_argument("--workers", type=int, default=2, help="processes or stacks (default 2)")
+        c.set_defaults(run=run_campaign)

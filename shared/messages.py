@@ -119,6 +119,8 @@ class ArmState(_Message, frozen=True, kw_only=True):
     tip_orientation: Quat
     tip_velocity: Vec3  # m/s
     object_position: Vec3 | None = None  # m, held/touched object (simulation only)
+    partner_position: Vec3 | None = None  # m, the simulated partner's finger (§3.7 only)
+    partner_velocity: Vec3 | None = None  # m/s, the partner's commanded (target) velocity
 
 
 class VelocityCommand(_Message, frozen=True, kw_only=True):

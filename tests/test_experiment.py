@@ -13,14 +13,16 @@ import pytest
 from slipguard.collect import collect
 from slipguard.config import QUICK_COLLECT
 from slipguard.experiment import (
+    PartnerCampaign,
     PlaneCampaign,
     ResultStore,
     ensure_models,
+    partner_trials,
     plane_trials,
     run_in_process,
     run_lockstep,
 )
-from slipguard.experiment_stats import success_rates
+from slipguard.experiment_stats import PARTNER_METRICS, partner_summary, success_rates
 
 SMALL = PlaneCampaign(
     objects=["box"], features=["delta", "spectral"], horizons=[0, 10], trials=1,
@@ -103,3 +105,26 @@ def test_a_killed_campaign_resumes_to_the_uninterrupted_table(campaign, tmp_path
         out2.split("# Fixed-plane")[1].split("![Fig")[0]
         == out.split("# Fixed-plane")[1].split("![Fig")[0]
     )
+
+
+PARTNER = PartnerCampaign(
+    features=["delta"], horizons=[10], ramps=[0.0, 0.05], trials=1, n_estimators=10,
+    no_slip_end_s=1.0, trial_max_s=2.0,
+)  # fmt: skip
+
+
+def test_partner_campaign_through_the_services_equals_in_process(campaign):
+    assert ensure_models(PARTNER, campaign / "dataset", campaign / "models") == [
+        "delta-forest-t10-S2"
+    ]  # the novel cup is in no training set: the model of all objects
+    planned = partner_trials(PARTNER)
+    assert [p.spec.ramp for p in planned] == [0.0, 0.05]
+    local, stacked = ResultStore(campaign / "p-inproc"), ResultStore(campaign / "p-lockstep")
+    run_in_process(planned, campaign / "models", local, workers=2, progress=False)
+    run_lockstep(planned, campaign / "models", stacked, stacks=1, progress=False)
+    rows = sorted(local.rows(), key=lambda r: r["trial"])
+    assert rows == sorted(stacked.rows(), key=lambda r: r["trial"])  # metrics included
+    assert all(set(PARTNER_METRICS) <= r.keys() for r in rows)
+    trace = local.trace(0)
+    assert trace["onsets"].size > 0 and trace["partner"].shape == trace["tip"].shape
+    assert len(partner_summary(rows)) == 2  # constant and ramped delta

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
 import pybullet as p
 
@@ -379,11 +380,17 @@ class PartnerArmCore(ScenarioCore):
         else:
             j = min(k, len(self.trajectory.squeeze) - 1)
             self.finger.begin_frame(self._origin + self.trajectory.offset[j])
-        state = self.world.step(v, np.zeros(3) if w is None else w, seq=self.seq)
+        arm, contact = self.world.step(v, np.zeros(3) if w is None else w, seq=self.seq)
         if k >= 0:
             self._watch_grip()
         self.seq += 1
-        return state
+        pos, _ = self.finger.kinematics()
+        target_v = self.finger.reference[1]
+        arm = msgspec.structs.replace(
+            arm, partner_position=[float(a) for a in pos],
+            partner_velocity=[float(a) for a in target_v],
+        )  # fmt: skip
+        return arm, contact
 
     def _squeeze(self) -> None:
         """Put the object between pad and partner finger, pressed with the squeeze force,
