@@ -24,6 +24,7 @@ from slipguard.constants import (
     NO_SLIP_END_S,
     NOVEL_OBJECT,
     OBJECTS,
+    TARGET_PDC,
     TRIAL_MAX_S,
     X_ELECTRODES,
     X_PDC,
@@ -33,6 +34,7 @@ from slipguard.messages import TrialResult, TrialSpec
 from slipguard.runner import Trace
 from slipguard.trials import exit_velocity, partner_trial
 
+CAMPAIGN_TARGET_PDC = (*TARGET_PDC, 150.0, 250.0, 350.0, 430.0)
 PARTNER_RAMP = 0.05  # m/s^2: delta(t) = 0.02 m/s + 0.05 m/s^2 x time in slip (§4.6, capped)
 
 
@@ -47,9 +49,16 @@ class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_
     trials: Annotated[int, Meta(ge=1)] = 10  # per object, feature and horizon
     seed: Annotated[int, Meta(ge=0)] = 0
     pin_factor: Annotated[float, Meta(gt=0.0)] = 3.0
+    settle_s: Annotated[float, Meta(ge=0.0)] = 0.5  # pinned and still before the exit (§3.6)
     n_estimators: Annotated[int, Meta(ge=1)] = 50  # trees of the campaign's forests
     no_slip_end_s: Annotated[float, Meta(gt=0.0)] = NO_SLIP_END_S  # §3.6 ending rules
     trial_max_s: Annotated[float, Meta(gt=0.0)] = TRIAL_MAX_S
+    # The training collection's tared Pdc targets: the paper's 20-80 counts (0.1-0.5 N) never
+    # reach the forces that pin these objects (0.6-15 N), so the campaign's models also see
+    # pressures up to the saturation (see the issue note for the measurements).
+    target_pdc: list[Annotated[float, Meta(gt=0.0)]] = msgspec.field(
+        default_factory=lambda: list(CAMPAIGN_TARGET_PDC)
+    )
 
     def __post_init__(self) -> None:
         if bad := [f for f in self.features if f not in FEATURES]:
@@ -126,7 +135,7 @@ def plane_trials(c: PlaneCampaign) -> list[PlannedTrial]:
                         trial=len(out), scenario="plane", object=obj, seed=seed,
                         model=model_for(feature, tau, obj), exit_velocity=velocity,
                         pin_factor=c.pin_factor, no_slip_end_s=c.no_slip_end_s,
-                        trial_max_s=c.trial_max_s,
+                        trial_max_s=c.trial_max_s, settle_s=c.settle_s, end_on_drop=True,
                     )  # fmt: skip
                     out.append(PlannedTrial(spec, feature, tau, rep))
     return out

@@ -16,6 +16,8 @@ import argparse
 import time
 from pathlib import Path
 
+import msgspec
+
 from slipguard.config import ConfigError, load_config
 from slipguard.experiment import (
     QUICK_PARTNER,
@@ -116,7 +118,10 @@ def run_campaign(args: argparse.Namespace) -> int:
         from slipguard.collect import collect
         from slipguard.config import QUICK_COLLECT, CollectConfig
 
-        collect(dataset, seed=c.seed, config=QUICK_COLLECT if args.quick else CollectConfig())
+        config = QUICK_COLLECT if args.quick else CollectConfig()
+        if isinstance(c, PlaneCampaign):  # pressures that pin the objects (see PlaneCampaign)
+            config = msgspec.structs.replace(config, target_pdc=list(c.target_pdc))
+        collect(dataset, seed=c.seed, config=config)
     start = time.perf_counter()
     trained = ensure_models(c, dataset, out / "models")
     if trained:

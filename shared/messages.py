@@ -176,6 +176,8 @@ class TrialSpec(_Message, frozen=True, kw_only=True):
     no_slip_end_s: Annotated[float, Meta(gt=0.0)] = NO_SLIP_END_S
     trial_max_s: Annotated[float, Meta(gt=0.0)] = TRIAL_MAX_S
     max_frames: Annotated[int, Meta(ge=1)] = 2000
+    settle_s: Annotated[float, Meta(ge=0.0)] = 0.0  # held still after contact before the exit
+    end_on_drop: bool = False  # the trial ends once the object has dropped (campaigns)
 
 
 class TrialResult(_Message, frozen=True, kw_only=True):

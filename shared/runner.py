@@ -43,8 +43,11 @@ class Trace:
     result: TrialResult | None = None
 
 
-def run_loop(arm, sensor, predictor: PredictorLike, controller, max_frames: int) -> Trace:
-    """Run the lockstep loop until the controller is done or `max_frames` frames passed."""
+def run_loop(
+    arm, sensor, predictor: PredictorLike, controller, max_frames: int, end_on_drop: bool = False
+) -> Trace:
+    """Run the lockstep loop until the controller is done, `max_frames` frames passed, or (with
+    `end_on_drop`) the arm's object has dropped."""
     trace = Trace()
     state, contact = arm.start()
     for seq in range(max_frames):
@@ -64,7 +67,7 @@ def run_loop(arm, sensor, predictor: PredictorLike, controller, max_frames: int)
                 cmd = controller.on_prediction(pred, now_ns=int(seq * FRAME_DT * 1e9)) or cmd
         cmd = cmd or idle_command(seq, contact.stamp_ns)
         trace.commands.append(cmd)
-        if cmd.mode == "done":
+        if cmd.mode == "done" or (end_on_drop and arm.dropped):
             break
         state, contact = arm.on_command(cmd)
     return trace
@@ -83,6 +86,17 @@ def trial_result(spec: TrialSpec, arm, frames: int, end: str) -> TrialResult:
     )
 
 
+def trial_end(spec: TrialSpec, arm, cmd: VelocityCommand) -> str | None:
+    """Why the trial ends after `cmd` (None: it goes on); the arm service asks the same."""
+    if cmd.mode == "done":
+        return "done"
+    if spec.end_on_drop and arm.dropped:
+        return "dropped"
+    if cmd.seq + 1 >= spec.max_frames:
+        return "max_frames"
+    return None
+
+
 def run_trial(spec: TrialSpec, predictor: PredictorLike, *, sensor_seed: int = 0) -> Trace:
     """One trial of `spec` in-process: the cores every service builds, composed directly."""
     from slipguard.trials import arm_core, controller_core, sensor_core
@@ -90,10 +104,9 @@ def run_trial(spec: TrialSpec, predictor: PredictorLike, *, sensor_seed: int = 0
     predictor.reset()
     arm = arm_core(spec)
     try:
-        trace = run_loop(
-            arm, sensor_core(spec, sensor_seed), predictor, controller_core(spec), spec.max_frames
-        )
-        end = "done" if trace.commands and trace.commands[-1].mode == "done" else "max_frames"
+        sensor, controller = sensor_core(spec, sensor_seed), controller_core(spec)
+        trace = run_loop(arm, sensor, predictor, controller, spec.max_frames, spec.end_on_drop)
+        end = trial_end(spec, arm, trace.commands[-1])
         trace.result = trial_result(spec, arm, len(trace.commands), end)
     finally:
         arm.close()

@@ -102,6 +102,7 @@ def controller_core(spec: TrialSpec, **limits: float):
         ramp=spec.ramp,
         no_slip_end_s=spec.no_slip_end_s,
         trial_max_s=spec.trial_max_s,
+        settle_s=spec.settle_s,
         **limits,
     )
     return Stabilizer(config, exit_velocity=np.asarray(spec.exit_velocity, float))

@@ -132,3 +132,11 @@ def test_an_exit_without_any_slip_prediction_ends_after_the_no_slip_period():
     modes = [c.mode for c in cmds]
     assert modes[:50] == ["exit"] * 50  # the exit velocity for 0.5 s after contact
     assert modes[50:] == ["done"] * 10 and cmds[50].linear == [0.0, 0.0, 0.0]
+
+
+def test_settle_holds_still_after_contact_before_the_exit():
+    ctl = make(settle_s=0.1)
+    cmds = run(ctl, [True] * 10 + [False, True])  # slip said while settling changes nothing
+    assert [c.mode for c in cmds] == ["settle"] * 10 + ["exit", "stabilize"]
+    assert all(c.linear == [0.0, 0.0, 0.0] for c in cmds[:10])
+    np.testing.assert_allclose(cmds[10].linear, [-0.05, 0.0, 0.0])

@@ -31,7 +31,7 @@ from slipguard.messages import (
     VelocityCommand,
     decode,
 )
-from slipguard.runner import trial_result
+from slipguard.runner import trial_end, trial_result
 from slipguard.service import add_service_parser, run_service, service_main, stack_config
 from slipguard.stack_config import StackConfig
 from slipguard.trials import arm_core
@@ -129,10 +129,9 @@ class ArmService:
 
     def step(self, cmd: VelocityCommand) -> None:
         """Close frame `pending` with `cmd`: end the trial or publish the next frame."""
-        if cmd.mode == "done":
-            self.finish("done")
-        elif self.pending + 1 >= self.spec.max_frames:
-            self.finish("max_frames")
+        end = trial_end(self.spec, self.core, msgspec.structs.replace(cmd, seq=self.pending))
+        if end is not None:
+            self.finish(end)
         else:
             self.publish(*self.core.on_command(cmd))
 

@@ -29,7 +29,7 @@ from slipguard.geometry import quat_to_matrix
 from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction
 from slipguard.messages import VelocityCommand as Cmd
 
-MODES = ("waiting", "exit", "stabilize", "done", "safe")
+MODES = ("waiting", "settle", "exit", "stabilize", "done", "safe")
 
 
 def idle_command(seq: int, stamp_ns: int) -> Cmd:
@@ -51,8 +51,12 @@ class StabilizerConfig:
     no_slip_end_s: float = NO_SLIP_END_S
     trial_max_s: float = TRIAL_MAX_S
     stale_ms: float = 40.0  # no prediction for this long -> safe mode
+    settle_s: float = 0.0  # hold still this long after contact before the exit (§3.6: "once
+    # the object has been successfully stabilized against the plane")
 
     def __post_init__(self) -> None:
+        if self.settle_s < 0:
+            raise ValueError(f"settle_s must be >= 0: {self}")
         if self.delta <= 0 or self.ramp < 0 or self.delta_max < self.delta:
             raise ValueError(f"need 0 < delta <= delta_max and ramp >= 0: {self}")
         if self.max_speed <= 0 or self.stale_ms <= 0:
@@ -71,7 +75,8 @@ class Stabilizer:
         self._x: np.ndarray | None = None
         self._rotation = np.eye(3)
         self._normal: np.ndarray | None = None  # world frame, toward the object
-        self._exit_since = 0  # seq at which the exit motion began (contact)
+        self._contact_since = 0  # seq at which contact was first seen
+        self._exit_since = 0  # seq at which the exit motion began (after the settle)
         self._active_since: int | None = None  # seq at which stabilization began
         self._last_slip: int | None = None  # seq of the last slip prediction
         self._slip_since: int | None = None  # seq the current slip run began
@@ -135,6 +140,10 @@ class Stabilizer:
         in_contact = self._pdc() > c.contact_pdc
         if self.mode == "waiting":
             if not in_contact:
+                return np.zeros(3)
+            self.mode, self._contact_since = "settle", seq
+        if self.mode == "settle":
+            if (seq - self._contact_since) * FRAME_DT < c.settle_s:
                 return np.zeros(3)
             self.mode, self._exit_since = "exit", seq
         if self.mode == "exit":
