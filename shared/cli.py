@@ -126,6 +126,7 @@ EXTERNAL = {
     "record": "slipguard.record",
     "demo": "slipguard.demo",
     "experiment": "slipguard.experiment_cli",
+    "report": "slipguard.report_cli",
 }
 
 

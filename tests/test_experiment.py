@@ -2,6 +2,7 @@
 a killed and resumed campaign gives the uninterrupted table."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -23,6 +24,7 @@ from slipguard.experiment import (
     run_lockstep,
 )
 from slipguard.experiment_stats import PARTNER_METRICS, partner_summary, success_rates
+from slipguard.report_cli import write_report
 
 SMALL = PlaneCampaign(
     objects=["box"], features=["delta", "spectral"], horizons=[0, 10], trials=1,
@@ -62,6 +64,10 @@ def test_campaign_through_the_services_equals_the_in_process_campaign(campaign):
     assert table(local) == table(stacked)
     assert len(table(local)) == 4
     assert success_rates(local.rows()) == success_rates(stacked.rows())
+    report = write_report(local.root, None, campaign / "report.md")
+    text = report.read_text()
+    assert "paper vs ours" in text and "why, where we can tell" in text
+    assert {"agrees", "does not agree"} & set(re.findall(r"\| (agrees|does not agree) \|", text))
     for p in planned:  # the traces agree frame by frame too
         a, b = local.trace(p.spec.trial), stacked.trace(p.spec.trial)
         assert a.keys() == b.keys()

@@ -1,0 +1,182 @@
+"""`slipguard report`: one Markdown report of the campaigns next to the paper's findings.
+
+Reads the stored campaigns (`slipguard experiment plane|partner`), re-makes their tables and
+figures, and checks each finding of the paper (§4.5, §4.6) against our numbers, saying plainly
+whether they agree.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from slipguard.experiment import ResultStore
+
+# §4.5: Kruskal-Wallis p-values across horizons, per feature (the paper's numbers)
+PAPER_KRUSKAL_P = {
+    "spectral": 0.9563, "single": 0.1386, "delta": 0.04688, "complex": 0.0029,
+    "complex_delta": 0.0091,
+}  # fmt: skip
+ALPHA = 0.05
+
+
+def verdict(ok: bool | None) -> str:
+    return "n/a (not enough data)" if ok is None else ("agrees" if ok else "does not agree")
+
+
+def plane_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
+    """(paper's finding, our number, verdict) for §4.5."""
+    from slipguard import experiment_stats as st
+
+    summary = st.mean_std_over_objects(st.success_rates(rows))
+    kw = st.kruskal_by_feature(rows)
+    feats = st.feature_order({f for f, _ in summary})
+    learned = [f for f in feats if f != "spectral"]
+
+    def mean(f: str, taus) -> float:
+        vals = [summary[(f, t)].mean for t in taus if (f, t) in summary]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    taus = sorted({t for _, t in summary})
+    low, high = [t for t in taus if t < 10], [t for t in taus if t >= 10]
+    out = []
+    if low and high and learned:
+        diffs = {f: mean(f, high) - mean(f, low) for f in learned}
+        text = ", ".join(f"{f} {d * 100:+.0f} points" for f, d in diffs.items())
+        out.append(("Success rises with tau_f, above all for tau_f >= 10, for every learned "
+                    "feature (Fig. 11, 13)", f"mean success tau>=10 minus tau<10: {text}",
+                    verdict(all(d > 0 for d in diffs.values()))))  # fmt: skip
+    if "spectral" in kw:
+        p = kw["spectral"].p
+        out.append(("The spectral classifier is unaffected by tau_f (KW p = 0.9563)",
+                    f"KW p = {p:.3g}", verdict(None if p != p else p > ALPHA)))  # fmt: skip
+    if "spectral" in feats and high and learned:
+        spec = mean("spectral", high)
+        best = max(learned, key=lambda f: mean(f, high))
+        out.append(("For tau_f >= 10 the predictors match or beat the spectral classifier",
+                    f"best learned ({best}) {mean(best, high):.0%} vs spectral {spec:.0%}",
+                    verdict(mean(best, high) >= spec)))  # fmt: skip
+    for f in learned:
+        if f in kw and f in PAPER_KRUSKAL_P:
+            ours, theirs = kw[f].p, PAPER_KRUSKAL_P[f]
+            same = None if ours != ours else (ours < ALPHA) == (theirs < ALPHA)
+            out.append((f"KW across horizons for {f}: p = {theirs:g} "
+                        f"({'significant' if theirs < ALPHA else 'not significant'})",
+                        f"p = {ours:.3g}", verdict(same)))  # fmt: skip
+    return out
+
+
+def partner_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
+    """(paper's finding, our number, verdict) for §4.6."""
+    from slipguard import experiment_stats as st
+
+    out = []
+    spectral = [r for r in rows if r["feature"] == "spectral"]
+    learned = [r for r in rows if r["feature"] != "spectral"]
+    if spectral and learned:
+        ds, dl = st.drop_rate(spectral), st.drop_rate(learned)
+        out.append(("The spectral controller fails with the partner; the predictors succeed",
+                    f"drop rate spectral {ds:.0%}, learned {dl:.0%}",
+                    verdict(ds > dl)))  # fmt: skip
+    pairs = [(r["tau"], r["reaction_s"]) for r in learned if r.get("reaction_s") is not None]
+    if len({t for t, _ in pairs}) >= 2:
+        t, v = np.array(pairs, float).T
+        slope = float(np.polyfit(t, v, 1)[0])
+        out.append(("Larger tau_f shortens the response to the partner's moves",
+                    f"reaction time vs tau_f: {slope * 1e3 * 10:+.1f} ms per 10 frames",
+                    verdict(slope < 0)))  # fmt: skip
+    return out
+
+
+def plane_why(store: ResultStore, rows: list[dict]) -> str:
+    """Numbers that explain the plane results: how soon after the exit slip is first said,
+    and how trials end (a reaction of a frame or two leaves tau_f nothing to add)."""
+    delays: dict[tuple[str, int], list[int]] = {}
+    for r in rows:
+        mode = store.trace(r["trial"])["mode"].tolist()
+        if "exit" in mode and "stabilize" in mode:
+            delays.setdefault((r["feature"], r["tau"]), []).append(
+                mode.index("stabilize") - mode.index("exit")
+            )
+    lines = ["| feature | tau_f | frames from the exit to the first slip said (median) | "
+             "trials |", "|---|---|---|---|"]  # fmt: skip
+    for (f, t), d in sorted(delays.items()):
+        lines.append(f"| {f} | {t} | {np.median(d):.0f} | {len(d)} |")
+    ends: dict[str, int] = {}
+    for r in rows:
+        ends[r["end"].split(":")[0]] = ends.get(r["end"].split(":")[0], 0) + 1
+    capped = sum(r["frames"] >= 100 * 10 for r in rows)
+    return (
+        "### plane: why, where we can tell\n\n"
+        "When we looked for the cause (issue 5 note): the exit pulls the pad off a stiff "
+        "contact, so the pinned object is released within a few frames (pinning force over "
+        "the series stiffness of pad and object, over the exit speed: 0.3 frames for the "
+        "marker, 6 for the watering can), and the kinematic labels teach the models that a "
+        "finger moving in contact is slipping, so detectors and predictors both react on the "
+        "first exit frames and the horizon has little left to add. Here, per campaign cell:"
+        "\n\n"
+        + "\n".join(lines)
+        + f"\n\nHow trials ended: {ends}; {capped} of {len(rows)} ran for 10 s or more (slip "
+        "kept being said while the object was held at the pressure limit)."
+    )
+
+
+def findings_md(findings: list[tuple[str, str, str]]) -> str:
+    lines = ["| the paper found | we measure | verdict |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in findings]
+    return "\n".join(lines)
+
+
+def write_report(plane: Path | None, partner: Path | None, out: Path) -> Path:
+    """The report (Markdown, figures beside it) of whichever campaigns are stored."""
+    from slipguard.experiment_cli import partner_report, plane_report
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    parts = ["# Grip stabilization on the simulated rig: our campaigns next to the paper",
+             "Regenerate with `slipguard report` after `slipguard experiment plane` and "
+             "`slipguard experiment partner` (both resumable)."]  # fmt: skip
+    for name, root, section, findings in (
+        ("plane", plane, plane_report, plane_findings),
+        ("partner", partner, partner_report, partner_findings),
+    ):
+        if root is None or not (root / "results.jsonl").exists():
+            parts.append(f"## {name}: no stored campaign at {root}")
+            continue
+        store = ResultStore(root)
+        rows = [r for r in store.rows() if r["scenario"] == name]
+        body = section(store).replace("](", f"]({_rel(root, out.parent)}/")
+        parts += [body.replace("# ", "## ", 1), f"### {name}: paper vs ours",
+                  findings_md(findings(rows))]  # fmt: skip
+        if name == "plane":
+            parts.append(plane_why(store, rows))
+    out.write_text("\n\n".join(parts) + "\n")
+    return out
+
+
+def _rel(path: Path, start: Path) -> str:
+    import os
+
+    return os.path.relpath(path, start)
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard report`."""
+    p = sub.add_parser(
+        "report",
+        help="one Markdown report of the stored campaigns next to the paper's findings",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument("--plane", type=Path, default=Path("runs/plane/plane"), help="plane store")
+    p.add_argument("--partner", type=Path, default=Path("runs/partner/partner"),
+                   help="partner store")  # fmt: skip
+    p.add_argument("--out", type=Path, default=Path("runs/report.md"), help="report file")
+    p.set_defaults(run=lambda args: _run(args))
+
+
+def _run(args: argparse.Namespace) -> int:
+    path = write_report(args.plane, args.partner, args.out)
+    print(path.read_text())
+    print(f"report: {path}")
+    return 0
