@@ -8,6 +8,7 @@ whether they agree.
 from __future__ import annotations
 
 import argparse
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -146,19 +147,16 @@ def write_report(plane: Path | None, partner: Path | None, out: Path) -> Path:
             continue
         store = ResultStore(root)
         rows = [r for r in store.rows() if r["scenario"] == name]
-        body = section(store).replace("](", f"]({_rel(root, out.parent)}/")
+        body = section(store)
+        for png in sorted(root.glob("*.png")):  # the report travels with its figures
+            shutil.copyfile(png, out.parent / f"{name}_{png.name}")
+            body = body.replace(f"]({png.name})", f"]({name}_{png.name})")
         parts += [body.replace("# ", "## ", 1), f"### {name}: paper vs ours",
                   findings_md(findings(rows))]  # fmt: skip
         if name == "plane":
             parts.append(plane_why(store, rows))
     out.write_text("\n\n".join(parts) + "\n")
     return out
-
-
-def _rel(path: Path, start: Path) -> str:
-    import os
-
-    return os.path.relpath(path, start)
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:
