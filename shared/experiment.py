@@ -343,17 +343,19 @@ def run_in_process(
     from tqdm import tqdm
 
     jobs = [(p, str(registry)) for p in todo]
-    bar = tqdm(total=len(jobs), desc="trials", unit="trial", disable=not progress)
-    if workers <= 1:
-        for job in jobs:
-            store.add(*_in_process(job))
-            bar.update()
-    else:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for row, arrays in pool.imap_unordered(_in_process, jobs):
+    with tqdm(total=len(jobs), desc="trials", unit="trial", disable=not progress) as bar:
+        if workers <= 1:
+            done = map(_in_process, jobs)
+        else:
+            pool = mp.get_context("spawn").Pool(workers)
+            done = pool.imap_unordered(_in_process, jobs)
+        try:
+            for row, arrays in done:
                 store.add(row, arrays)
                 bar.update()
-    bar.close()
+        finally:
+            if workers > 1:
+                pool.terminate()
 
 
 def run_lockstep(

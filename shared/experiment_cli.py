@@ -43,13 +43,7 @@ def plane_report(store: ResultStore) -> str:
     summary = st.mean_std_over_objects(rates)
     plots.plot_success_per_object(rates, store.root / "fig11_success_per_object.png")
     plots.plot_success_mean_std(summary, store.root / "fig13_success_mean_std.png")
-    shown = trace_trial(rows)
-    plots.plot_trial_trace(
-        store.trace(shown["trial"]),
-        store.root / "fig12_trace.png",
-        title=f"trial {shown['trial']}: {shown['object']}, {shown['feature']}, "
-        f"tau {shown['tau']}, {'dropped' if shown['dropped'] else 'held'}",
-    )
+    plot_shown_trial(store, rows, "fig12_trace.png")
     parts = [
         f"# Fixed-plane stabilization ({len(rows)} trials)",
         "## Success rate per object (%, held / trials)",
@@ -64,6 +58,17 @@ def plane_report(store: ResultStore) -> str:
     text = "\n\n".join(parts) + "\n"
     (store.root / "report.md").write_text(text)
     return text
+
+
+def plot_shown_trial(store: ResultStore, rows: list[dict], name: str) -> None:
+    """Fig. 12: the trace of the trial `trace_trial` picks."""
+    from slipguard.experiment_plots import plot_trial_trace
+
+    r = trace_trial(rows)
+    held = "dropped" if r["dropped"] else "held"
+    title = (f"{r['scenario']} trial {r['trial']}: {r['object']}, {r['feature']}, tau "
+             f"{r['tau']}, ramp {r['ramp']:g}, {held}")  # fmt: skip
+    plot_trial_trace(store.trace(r["trial"]), store.root / name, title=title)
 
 
 def trace_trial(rows: list[dict]) -> dict:
@@ -84,13 +89,7 @@ def partner_report(store: ResultStore) -> str:
     rows = [r for r in store.rows() if r["scenario"] == "partner"]
     summary = st.partner_summary(rows)
     plots.plot_partner_summary(summary, store.root / "partner_summary.png")
-    shown = trace_trial(rows)
-    plots.plot_trial_trace(
-        store.trace(shown["trial"]),
-        store.root / "partner_trace.png",
-        title=f"partner trial {shown['trial']}: {shown['object']}, {shown['feature']}, "
-        f"tau {shown['tau']}, ramp {shown['ramp']:g}",
-    )
+    plot_shown_trial(store, rows, "partner_trace.png")
     parts = [
         f"# Human-partner stabilization ({len(rows)} trials, {rows[0]['object']})",
         st.partner_table_md(summary),
