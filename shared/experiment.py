@@ -188,8 +188,8 @@ def ensure_models(c: PlaneCampaign | PartnerCampaign, dataset: Path, registry: P
     data = TrainingData(dataset)
     reg = Registry(registry)
     have = set(reg.names())
-    jobs = [j for j in plan_jobs(train_config(c), data.objects) if j.name not in have]
     config = train_config(c)
+    jobs = [j for j in plan_jobs(config, data.objects) if j.name not in have]
     if jobs:
         train_to_registry(jobs, data, reg, config.seed, 2)
     return [j.name for j in jobs]
@@ -205,7 +205,11 @@ def trace_arrays(trace: Trace, model: str) -> dict[str, np.ndarray]:
 
     frames = sorted(trace.frames, key=lambda f: f.seq)
     arm = {a.seq: a for a in trace.arm}
-    n = len(trace.commands)
+    answers: dict[int, object] = {}  # one command per frame: the answer, not a watchdog's
+    for c in trace.commands:
+        answers.setdefault(c.seq, c)
+    commands = [answers[k] for k in sorted(answers)]
+    n = len(commands)
     x = np.array([f.vector() for f in frames[:n]])
     base = np.asarray(trace.baseline.values) if trace.baseline is not None else x[0]
     normal = np.full((n, 3), np.nan)
@@ -217,7 +221,6 @@ def trace_arrays(trace: Trace, model: str) -> dict[str, np.ndarray]:
     for p in trace.predictions:
         if p.model == model and p.seq < n:
             prob[p.seq], slip[p.seq] = p.probability, p.slip
-    commands = sorted(trace.commands, key=lambda c: c.seq)
     return {
         "pdc": x[:, X_PDC] - base[X_PDC],
         "tip": np.array([arm[k].tip_position for k in range(n)]),
