@@ -326,7 +326,7 @@ def _in_process(job: tuple[PlannedTrial, str]) -> tuple[dict, dict[str, np.ndarr
     planned, registry = job
     name = planned.spec.model
     if name not in _MODELS:
-        _MODELS.clear()  # trials come grouped by model order; keep one loaded
+        _MODELS.clear()  # jobs are sorted by model: keep one loaded
         _MODELS[name] = load_registry(Path(registry), [name])[0]
     trace = run_trial(planned.spec, PredictorCore([_MODELS[name]]))
     arrays = trace_arrays(trace, name)
@@ -345,7 +345,7 @@ def run_in_process(
 
     from tqdm import tqdm
 
-    jobs = [(p, str(registry)) for p in todo]
+    jobs = [(p, str(registry)) for p in sorted(todo, key=lambda p: p.spec.model)]
     with tqdm(total=len(jobs), desc="trials", unit="trial", disable=not progress) as bar:
         if workers <= 1:
             done = map(_in_process, jobs)

@@ -67,8 +67,8 @@ def run_loop(
                 cmd = controller.on_prediction(pred, now_ns=int(seq * FRAME_DT * 1e9)) or cmd
         cmd = cmd or idle_command(seq, contact.stamp_ns)
         trace.commands.append(cmd)
-        if cmd.mode == "done" or (end_on_drop and arm.dropped):
-            break
+        if cmd.mode == "done" or (end_on_drop and arm.dropped) or seq + 1 >= max_frames:
+            break  # the arm service decides before stepping too: no step after the last
         state, contact = arm.on_command(cmd)
     return trace
 
