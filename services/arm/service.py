@@ -26,7 +26,6 @@ from slipguard.constants import FRAME_DT
 from slipguard.messages import (
     ArmState,
     ContactState,
-    TrialResult,
     TrialSpec,
     VelocityCommand,
     decode,
@@ -58,7 +57,6 @@ class ArmService:
         self.waiting_since = 0.0
         self.t0 = 0.0
         self.latency_ns: list[int] = []  # real time, this trial: frame stamp -> command received
-        self.results: list[TrialResult] = []
         shell.subscribe(self.key_cmd, VelocityCommand, self.on_command, capacity=None)
         shell.queryable(keys.trial("arm"), self.on_trial)
         self.clock = shell.every(FRAME_DT if self.realtime else 0.25, self.on_tick, "arm/tick")
@@ -94,7 +92,6 @@ class ArmService:
                                     e2e_n=str(len(self.latency_ns)))  # fmt: skip
         core.close()
         self.core = None
-        self.results.append(result)
         self.shell.publish(self.key_result, result)
         self.shell.state.update(last_result=f"trial {spec.trial} {end}, dropped {result.dropped}")
         log.info("trial %d ended (%s) after %d frames: dropped %s",
@@ -116,7 +113,8 @@ class ArmService:
         if self.core is None or self.spec is None:
             return
         if self.realtime:
-            self.latency_ns.append(time.time_ns() - cmd.stamp_ns)
+            if cmd.mode != "safe":  # a watchdog's command answers no new frame
+                self.latency_ns.append(time.time_ns() - cmd.stamp_ns)
             if self.latest is None or cmd.seq >= self.latest.seq:
                 self.latest = cmd
             if cmd.mode == "done":

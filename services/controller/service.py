@@ -70,7 +70,6 @@ class ControllerService:
         self.join = Join()
         self.predictor_alive = True  # until the liveliness watch says otherwise
         self.last_prediction_ns = 0
-        self.reactions_ms: list[float] = []  # last prediction (or token loss) -> safe command
         cap = inbox_capacity(config.clock)
         shell.subscribe(keys.arm_state(), ArmState, self.on_arm, capacity=cap)
         sensor = {
@@ -95,7 +94,7 @@ class ControllerService:
             spec, max_pdc=c.max_pdc, max_speed=c.max_speed, stale_ms=self.stale_ms
         )
         self.ctl.on_predictor_alive(self.predictor_alive)
-        self.spec, self.join = spec, Join()
+        self.spec, self.join, self.last_prediction_ns = spec, Join(), 0
         self.shell.state.update(trial=str(spec.trial), mode=self.ctl.mode, model=spec.model)
         return spec
 
@@ -108,15 +107,19 @@ class ControllerService:
 
     # --- inputs -------------------------------------------------------------------------------
     def on_arm(self, state: ArmState) -> None:
-        if self.ctl is not None:
+        if self.ctl is not None and state.seq >= self.join.next_seq:
             self.join.arm[state.seq] = state
             self.advance()
 
     def on_frame(self, frame: BioTacFrame) -> None:
         if self.ctl is not None:
             j = self.join
+            if frame.seq < j.next_seq:
+                return  # a frame already given up on (real time)
             j.frames[frame.seq] = _Frame(frame, had_baseline=j.baselines_seen > 0)
             j.last_frame = frame.seq
+            if j.baselines_seen:
+                self.ctl.expect_prediction(time.monotonic_ns())
             self.advance()
 
     def on_baseline(self, baseline: SensorBaseline) -> None:
@@ -136,7 +139,7 @@ class ControllerService:
             return
         self.last_prediction_ns = time.monotonic_ns()
         if pred.seq < self.join.next_seq:  # answered already (in safe mode): only a sign of life
-            self.ctl.on_prediction(pred, now_ns=self.last_prediction_ns)
+            self.ctl.on_alive(self.last_prediction_ns)
             return
         self.join.preds[pred.seq] = pred
         self.advance()
@@ -171,7 +174,9 @@ class ControllerService:
     def _skip_incomplete(self) -> bool:
         """Real time: give up on frame next_seq once a later frame is complete (count late)."""
         j = self.join
-        later = [s for s in j.preds if s > j.next_seq and s in j.arm and s in j.frames]
+        safe = self.ctl.mode == "safe"  # then a frame needs no prediction to be answered
+        ready = j.frames if safe else j.preds
+        later = [s for s in ready if s > j.next_seq and s in j.arm and s in j.frames]
         if not later:
             return False
         for seq in range(j.next_seq, min(later)):
@@ -222,7 +227,6 @@ class ControllerService:
             return
         since = self.last_prediction_ns
         reaction_ms = (now - since) / 1e6 if since else 0.0
-        self.reactions_ms.append(reaction_ms)
         reason = "stale predictions" if ctl.predictor_alive else "predictor lost"
         log.warning("safe mode (%s): %.1f ms after the last prediction", reason, reaction_ms)
         self.shell.state.update(safe_reaction_ms=f"{reaction_ms:.1f}", safe_reason=reason)

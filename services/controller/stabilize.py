@@ -84,6 +84,7 @@ class Stabilizer:
         self._predictor_alive = True
         self._resume_mode = "waiting"
         self._last_seq = 0
+        self._last_stamp = 0  # stamp of the frame last answered (safe commands carry it)
 
     # --- inputs -----------------------------------------------------------------------------
     def on_baseline(self, baseline: SensorBaseline) -> None:
@@ -112,12 +113,25 @@ class Stabilizer:
         """The command for the frame after `pred.seq`, or None if the stream is not ours."""
         if self.config.model and pred.model != self.config.model:
             return None
-        self._last_prediction_ns, self._last_seq = now_ns, pred.seq
+        self._last_prediction_ns, self._last_seq, self._last_stamp = now_ns, pred.seq, pred.stamp_ns
         if self.mode == "safe" and self._predictor_alive:
             self.mode = self._resume_mode
         if self.mode == "safe":
             return self._command(pred, np.zeros(3))
         return self._command(pred, self._law(pred))
+
+    def expect_prediction(self, now_ns: int) -> None:
+        """A frame now waits for a prediction: the staleness clock runs from here if no
+        prediction came yet (a predictor that never answers is stale too)."""
+        if self._last_prediction_ns is None:
+            self._last_prediction_ns = now_ns
+
+    def on_alive(self, now_ns: int) -> None:
+        """A prediction for a frame already answered (in safe mode): a sign of life only; no
+        law step (one per frame), but the stream is fresh again."""
+        self._last_prediction_ns = now_ns
+        if self.mode == "safe" and self._predictor_alive:
+            self.mode = self._resume_mode
 
     def on_tick(self, now_ns: int) -> Cmd | None:
         """Watchdog: a safe-mode command when predictions are stale or the predictor is gone."""
@@ -188,4 +202,5 @@ class Stabilizer:
         if self.mode != "safe":
             self._resume_mode = self.mode
         self.mode = "safe"
-        return Cmd(seq=self._last_seq, stamp_ns=now_ns, linear=[0.0, 0.0, 0.0], mode="safe")
+        return Cmd(seq=self._last_seq, stamp_ns=self._last_stamp, linear=[0.0, 0.0, 0.0],
+                   mode="safe")  # fmt: skip
