@@ -32,7 +32,7 @@ from slipguard.stack_config import DEFAULT_FINGER
 
 TRIAL_SERVICES = ("sensor", "predictor", "controller", "arm")  # reset order; the arm starts it
 QUERY_TIMEOUT_S = 20.0  # the arm builds a pybullet world before it replies
-SETTLE_S = 0.1  # after the result, for the trial's last messages to arrive
+SETTLE_S = 2.0  # at most, after the result, for the trial's last messages to arrive
 
 
 class TrialError(OSError):
@@ -54,7 +54,6 @@ class StackDriver:
         self._results: queue.Queue[TrialResult] = queue.Queue()
         self._lock = threading.Lock()
         self.trace = Trace()
-        self.rejected = 0  # payloads that failed to decode
         streams: list[tuple[str, type, str]] = [(keys.trial_result(), TrialResult, "result")]
         if record:
             streams += [
@@ -71,8 +70,7 @@ class StackDriver:
             try:
                 msg = decode(kind, sample.payload.to_bytes())
             except MessageError:
-                self.rejected += 1
-                return
+                return  # not ours to count: the services count what they reject
             if field == "result":
                 self._results.put(msg)
                 return
@@ -102,11 +100,18 @@ class StackDriver:
                 raise TrialError(why) from None
             if result.trial == spec.trial:
                 break
-        if self.record:
-            time.sleep(SETTLE_S)  # the last frame's messages travel other links than the result
+        if self.record:  # the last frame's messages travel other links than the result
+            settle = time.monotonic() + SETTLE_S
+            while time.monotonic() < settle and not self._complete(result.frames):
+                time.sleep(0.005)
         with self._lock:
             self.trace.result = result
         return result
+
+    def _complete(self, frames: int) -> bool:
+        with self._lock:
+            t = self.trace
+            return len(t.arm) >= frames and len(t.frames) >= frames and len(t.commands) >= frames
 
     def _start(self, service: str, spec: TrialSpec) -> None:
         key = self.keys.trial(service)

@@ -267,11 +267,26 @@ def result_row(planned: PlannedTrial, result: TrialResult, arrays: dict) -> dict
 class ResultStore:
     """`<dir>/results.jsonl` (one line per finished trial) and `<dir>/traces/<trial>.npz`."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, *, settings: msgspec.Struct | None = None,
+                 readonly: bool = False) -> None:  # fmt: skip
+        """Open (or create) a store; with `settings`, refuse to resume a different campaign
+        (trial numbers would mean other trials); `readonly` for reports."""
         self.root = Path(root)
-        (self.root / "traces").mkdir(parents=True, exist_ok=True)
         self.path = self.root / "results.jsonl"
+        if readonly:
+            return
+        (self.root / "traces").mkdir(parents=True, exist_ok=True)
         self._drop_cut_tail()
+        if settings is not None:
+            self._check_settings(msgspec.json.encode(settings, order="sorted"))
+
+    def _check_settings(self, settings: bytes) -> None:
+        path = self.root / "campaign.json"
+        if path.exists() and path.read_bytes() != settings:
+            raise ValueError(
+                f"{self.root} holds a campaign with other settings ({path}): use another --out"
+            )
+        path.write_bytes(settings)
 
     def _drop_cut_tail(self) -> None:
         """A kill mid-write leaves a last line without its newline: drop it (that trial reruns)."""
@@ -301,7 +316,10 @@ class ResultStore:
         """Store the trace, then the row (so a row never points at a missing trace)."""
         final = self.root / "traces" / f"{row['trial']:05d}.npz"
         tmp = final.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **arrays)
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, final)
         with open(self.path, "a") as f:
             f.write(json.dumps(row, sort_keys=True) + "\n")
@@ -317,18 +335,18 @@ class ResultStore:
 _MODELS: dict[str, object] = {}  # per worker process: loaded models by name
 
 
-def _in_process(job: tuple[PlannedTrial, str]) -> tuple[dict, dict[str, np.ndarray]]:
+def _in_process(job: tuple[PlannedTrial, str, int]) -> tuple[dict, dict[str, np.ndarray]]:
     """One trial in a worker: the S3 model alone, as the stack's predictor serves it."""
     from slipguard.predictor.core import PredictorCore
     from slipguard.predictor.runtime import load_registry
     from slipguard.runner import run_trial
 
-    planned, registry = job
+    planned, registry, sensor_seed = job
     name = planned.spec.model
     if name not in _MODELS:
         _MODELS.clear()  # jobs are sorted by model: keep one loaded
         _MODELS[name] = load_registry(Path(registry), [name])[0]
-    trace = run_trial(planned.spec, PredictorCore([_MODELS[name]]))
+    trace = run_trial(planned.spec, PredictorCore([_MODELS[name]]), sensor_seed=sensor_seed)
     arrays = trace_arrays(trace, name)
     return result_row(planned, trace.result, arrays), arrays
 
@@ -339,13 +357,15 @@ def run_in_process(
     store: ResultStore,
     workers: int = 2,
     progress: bool = True,
+    sensor_seed: int = 0,
 ) -> None:
-    """Run `todo` over a spawn pool of `workers` processes, storing each trial as it ends."""
+    """Run `todo` over a spawn pool of `workers` processes, storing each trial as it ends;
+    `sensor_seed` is the simulated sensor the models were trained with (the dataset's seed)."""
     import multiprocessing as mp
 
     from tqdm import tqdm
 
-    jobs = [(p, str(registry)) for p in sorted(todo, key=lambda p: p.spec.model)]
+    jobs = [(p, str(registry), sensor_seed) for p in sorted(todo, key=lambda p: p.spec.model)]
     with tqdm(total=len(jobs), desc="trials", unit="trial", disable=not progress) as bar:
         if workers <= 1:
             done = map(_in_process, jobs)
@@ -368,6 +388,7 @@ def run_lockstep(
     stacks: int = 1,
     progress: bool = True,
     log_dir: Path | None = None,
+    sensor_seed: int = 0,
 ) -> None:
     """Run `todo` through `stacks` stacks of the four services (lockstep, each predictor
     serving only its trial's model), one driver thread per stack."""
@@ -375,6 +396,8 @@ def run_lockstep(
     import threading
 
     from tqdm import tqdm
+
+    from slipguard.driver import TrialError
 
     pending: queue.Queue[PlannedTrial] = queue.Queue()
     for p in todo:
@@ -384,13 +407,15 @@ def run_lockstep(
 
     def drive(k: int) -> None:
         try:
-            with lockstep_stack(registry, k, log_dir) as driver:
+            with lockstep_stack(registry, k, log_dir, sensor_seed) as driver:
                 while True:
                     try:
                         planned = pending.get_nowait()
                     except queue.Empty:
                         return
                     result = driver.run(planned.spec)
+                    if result.end.startswith("aborted"):  # the stack failed, not the grip
+                        raise TrialError(f"trial {result.trial} {result.end}")
                     arrays = trace_arrays(driver.trace, planned.spec.model)
                     with lock:
                         store.add(result_row(planned, result, arrays), arrays)
@@ -408,7 +433,9 @@ def run_lockstep(
         raise errors[0]
 
 
-def lockstep_stack(registry: Path, index: int = 0, log_dir: Path | None = None):
+def lockstep_stack(
+    registry: Path, index: int = 0, log_dir: Path | None = None, sensor_seed: int = 0
+):
     """A context manager: the four services (serving each trial's model) and a recording driver."""
     import contextlib
     import tempfile
@@ -423,7 +450,8 @@ def lockstep_stack(registry: Path, index: int = 0, log_dir: Path | None = None):
     @contextlib.contextmanager
     def stack():
         config = Path(tempfile.mkdtemp(prefix="slipguard-campaign-")) / "stack.toml"
-        config.write_text(f'[predictor]\nregistry = "{registry}"\nserve = "trial"\n')
+        config.write_text(f'[predictor]\nregistry = "{registry}"\nserve = "trial"\n'
+                          f"[sensor]\nsensor_seed = {sensor_seed}\n")  # fmt: skip
         plan = plan_stack(slipguard_stack(config, "lockstep"), prefix=f"slipguard/campaign{index}")
         log = open((log_dir or config.parent) / f"stack{index}.log", "w")  # noqa: SIM115
         launcher = Launcher(plan, out=log)

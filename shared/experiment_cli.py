@@ -39,6 +39,8 @@ def plane_report(store: ResultStore) -> str:
     from slipguard import experiment_stats as st
 
     rows = [r for r in store.rows() if r["scenario"] == "plane"]
+    if not rows:
+        return "# Fixed-plane stabilization: no trials stored yet\n"
     rates = st.success_rates(rows)
     summary = st.mean_std_over_objects(rates)
     plots.plot_success_per_object(rates, store.root / "fig11_success_per_object.png")
@@ -87,6 +89,8 @@ def partner_report(store: ResultStore) -> str:
     from slipguard import experiment_stats as st
 
     rows = [r for r in store.rows() if r["scenario"] == "partner"]
+    if not rows:
+        return "# Human-partner stabilization: no trials stored yet\n"
     summary = st.partner_summary(rows)
     plots.plot_partner_summary(summary, store.root / "partner_summary.png")
     plot_shown_trial(store, rows, "partner_trace.png")
@@ -98,6 +102,13 @@ def partner_report(store: ResultStore) -> str:
     text = "\n\n".join(parts) + "\n"
     (store.root / "report.md").write_text(text)
     return text
+
+
+def dataset_seed(dataset: Path) -> int:
+    """The seed a dataset was collected with: its simulated sensor, which the trials reuse."""
+    import json
+
+    return int(json.loads((dataset / "manifest.json").read_text())["seed"])
 
 
 CAMPAIGNS = {  # name: (settings type, quick settings, trials, report)
@@ -125,17 +136,21 @@ def run_campaign(args: argparse.Namespace) -> int:
     trained = ensure_models(c, dataset, out / "models")
     if trained:
         print(f"trained {len(trained)} models in {time.perf_counter() - start:.0f} s")
-    store = ResultStore(out / args.campaign)
+    store = ResultStore(out / args.campaign, settings=c)
     planned = make_trials(c)
+    sensor_seed = dataset_seed(dataset)
     done = store.done()
     todo = [p for p in planned if p.spec.trial not in done]
     print(f"{len(planned)} trials, {len(done)} stored, {len(todo)} to run "
           f"({'in-process' if args.in_process else 'through the services, lockstep'})")  # fmt: skip
     start = time.perf_counter()
+    if args.workers < 1:
+        raise ConfigError(f"--workers {args.workers}: need at least 1")
     if args.in_process:
-        run_in_process(todo, out / "models", store, workers=args.workers)
+        run_in_process(todo, out / "models", store, args.workers, sensor_seed=sensor_seed)
     else:
-        run_lockstep(todo, out / "models", store, stacks=args.workers, log_dir=store.root)
+        run_lockstep(todo, out / "models", store, args.workers, log_dir=store.root,
+                     sensor_seed=sensor_seed)  # fmt: skip
     print(report(store))
     print(f"{len(todo)} trials in {time.perf_counter() - start:.0f} s; report: "
           f"{store.root / 'report.md'}")  # fmt: skip

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slipguard.constants import FRAME_HZ, TRIAL_MAX_S
 from slipguard.experiment import ResultStore
 
 # §4.5: Kruskal-Wallis p-values across horizons, per feature (the paper's numbers)
@@ -24,6 +25,7 @@ ALPHA = 0.05
 
 
 def verdict(ok: bool | None) -> str:
+    """'agrees', 'does not agree', or n/a when our number is missing."""
     return "n/a (not enough data)" if ok is None else ("agrees" if ok else "does not agree")
 
 
@@ -46,9 +48,10 @@ def plane_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
     if low and high and learned:
         diffs = {f: mean(f, high) - mean(f, low) for f in learned}
         text = ", ".join(f"{f} {d * 100:+.0f} points" for f, d in diffs.items())
+        known = [d for d in diffs.values() if d == d]
         out.append(("Success rises with tau_f, above all for tau_f >= 10, for every learned "
                     "feature (Fig. 11, 13)", f"mean success tau>=10 minus tau<10: {text}",
-                    verdict(all(d > 0 for d in diffs.values()))))  # fmt: skip
+                    verdict(all(d > 0 for d in known) if known else None)))  # fmt: skip
     if "spectral" in kw:
         p = kw["spectral"].p
         out.append(("The spectral classifier is unaffected by tau_f (KW p = 0.9563)",
@@ -108,7 +111,7 @@ def plane_why(store: ResultStore, rows: list[dict]) -> str:
     ends: dict[str, int] = {}
     for r in rows:
         ends[r["end"].split(":")[0]] = ends.get(r["end"].split(":")[0], 0) + 1
-    capped = sum(r["frames"] >= 100 * 10 for r in rows)
+    capped = sum(r["frames"] >= FRAME_HZ * TRIAL_MAX_S for r in rows)
     return (
         "### plane: why, where we can tell\n\n"
         "When we looked for the cause (issue 5 note): the exit pulls the pad off a stiff "
@@ -145,8 +148,11 @@ def write_report(plane: Path | None, partner: Path | None, out: Path) -> Path:
         if root is None or not (root / "results.jsonl").exists():
             parts.append(f"## {name}: no stored campaign at {root}")
             continue
-        store = ResultStore(root)
+        store = ResultStore(root, readonly=True)  # a running campaign may be appending
         rows = [r for r in store.rows() if r["scenario"] == name]
+        if not rows:
+            parts.append(f"## {name}: no trials stored yet in {root}")
+            continue
         body = section(store)
         for png in sorted(root.glob("*.png")):  # the report travels with its figures
             shutil.copyfile(png, out.parent / f"{name}_{png.name}")

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -134,3 +135,10 @@ def test_partner_campaign_through_the_services_equals_in_process(campaign):
     trace = local.trace(0)
     assert trace["onsets"].size > 0 and trace["partner"].shape == trace["tip"].shape
     assert len(partner_summary(rows)) == 2  # constant and ramped delta
+
+
+def test_a_store_refuses_to_resume_a_campaign_with_other_settings(tmp_path):
+    ResultStore(tmp_path / "s", settings=SMALL)
+    ResultStore(tmp_path / "s", settings=SMALL)  # the same campaign resumes
+    with pytest.raises(ValueError, match="other settings"):
+        ResultStore(tmp_path / "s", settings=msgspec.structs.replace(SMALL, trials=3))
