@@ -87,6 +87,7 @@ LABEL_NO_CONTACT, LABEL_STATIC, LABEL_SLIP = -1, 0, 1
 LABEL_UNKNOWN = -2  # contact frames of recordings without kinematics (no slip label possible)
 
 # --- Data collection (§3.2) ---------------------------------------------------------------
+REST_FRAMES = 20  # frames with no contact averaged into the rest baseline (taring, eq. 2)
 OBJECTS = ("ball", "box", "cup", "marker", "measuring_stick", "tape", "watering_can")
 NOVEL_OBJECT = "plastic_cup"  # the human-robot trial's object, never used for training
 TARGET_PDC = (20.0, 50.0, 80.0)  # tared Pdc targets of the surveying controller

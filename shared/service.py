@@ -47,7 +47,7 @@ def stack_config(args: argparse.Namespace, section: str, **flags: Any) -> StackC
     changes = {k: v for k, v in {"finger": args.finger, **flags}.items() if v is not None}
     try:
         part = msgspec.structs.replace(getattr(config, section), **changes)
-        # replace() skips __post_init__ checks: round-trip through the strict decoder.
+        # replace() does not check Meta constraints: round-trip through the strict decoder.
         part = msgspec.convert(msgspec.to_builtins(part), type=type(part))
     except (TypeError, msgspec.ValidationError) as err:
         raise ConfigError(f"{section} options: {err}") from None
@@ -65,10 +65,12 @@ def run_service(args: argparse.Namespace, config: StackConfig, build: Build) -> 
         logging.getLogger(f"slipguard.{bus.name}").info(
             "%s up (%s, %s clock)", bus.name, bus.mode, config.clock
         )
-        shell.run()
-        close = getattr(service, "close", None)
-        if close is not None:
-            close()
+        try:
+            shell.run()
+        finally:  # a service's last words (the arm's "aborted" result) even on a forced stop
+            close = getattr(service, "close", None)
+            if close is not None:
+                close()
     return 0
 
 

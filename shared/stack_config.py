@@ -19,6 +19,7 @@ import msgspec
 from msgspec import Meta
 
 from slipguard.config import load_config
+from slipguard.constants import REST_FRAMES
 
 CLOCKS = ("lockstep", "realtime")
 DEFAULT_FINGER = "index"
@@ -46,7 +47,7 @@ class SensorConfig(_Section, frozen=True, kw_only=True):
     rate_hz: Annotated[float, Meta(ge=0.0)] = 100.0  # replay pace; 0 = as fast as possible
     loop: bool = False  # replay again from the start when the source ends
     sensor_seed: Annotated[int, Meta(ge=0)] = 0  # the simulated sensor (the dataset's seed)
-    rest_frames: Annotated[int, Meta(ge=1)] = 20  # frames averaged into the rest baseline
+    rest_frames: Annotated[int, Meta(ge=1)] = REST_FRAMES  # averaged into the rest baseline
 
     def __post_init__(self) -> None:
         if self.source not in ("sim", "replay"):

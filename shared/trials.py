@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from slipguard.constants import EXIT_LATERAL_STD, EXIT_NORMAL_MEAN, EXIT_NORMAL_STD
+from slipguard.constants import EXIT_LATERAL_STD, EXIT_NORMAL_MEAN, EXIT_NORMAL_STD, REST_FRAMES
 from slipguard.messages import TrialSpec
 
 WALL_EXIT = np.array([-1.0, 0.0, 0.0])  # away from the wall's face (scene.WALL_X, normal -x)
@@ -79,7 +79,10 @@ def arm_core(spec: TrialSpec):
 
 
 def sensor_core(
-    spec: TrialSpec, sensor_seed: int = 0, sensor_id: str = "biotac0", rest_frames: int = 20
+    spec: TrialSpec,
+    sensor_seed: int = 0,
+    sensor_id: str = "biotac0",
+    rest_frames: int = REST_FRAMES,
 ):
     """The simulated BioTac of a trial: the physical sensor is `sensor_seed` (the dataset seed
     the models were trained on, as collect.py builds it), the noise follows the trial's seed

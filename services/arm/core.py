@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from slipguard.arm.world import World
+from slipguard.constants import REST_FRAMES
 from slipguard.messages import ArmState, ContactState, VelocityCommand
-from slipguard.sensor.core import REST_FRAMES
 
 DROP_M = 0.02  # the object counts as dropped once it has fallen this far from its pinned spot
 

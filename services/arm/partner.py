@@ -42,9 +42,8 @@ from slipguard.arm.core import DROP_M, ScenarioCore
 from slipguard.arm.objects import ObjectSpec, get_spec
 from slipguard.arm.pa10 import TIP_LINK
 from slipguard.arm.world import PIN_PASSES, SETTLE_STEPS, World
-from slipguard.constants import FRAME_DT, NOVEL_OBJECT, SUBSTEPS, TIP_STIFFNESS_N_PER_M
+from slipguard.constants import FRAME_DT, NOVEL_OBJECT, REST_FRAMES, SUBSTEPS, TIP_STIFFNESS_N_PER_M
 from slipguard.messages import ArmState, ContactState
-from slipguard.sensor.core import REST_FRAMES
 
 GRAVITY = 9.81
 # A human index fingertip, lying across the object (along world y). Radius ~8 mm and distal

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from slipguard.constants import REST_FRAMES
 from slipguard.messages import BioTacFrame, ContactState, SensorBaseline
 from slipguard.sensor.biotac import BioTacModel
-
-REST_FRAMES = 20
 
 
 class RestTare:
