@@ -13,25 +13,16 @@ import zenoh
 
 from slipguard.bus.config import zenoh_config
 from slipguard.bus.keys import Keys
-from slipguard.collect import collect
-from slipguard.config import QUICK_COLLECT
+from slipguard.demo import PREDICTOR, prepare
 from slipguard.driver import StackDriver
 from slipguard.launcher import Launcher, Plan, plan_stack, slipguard_stack
-from slipguard.predictor.export import TrainingData
-from slipguard.predictor.models import Registry
-from slipguard.predictor.train import QUICK_TRAIN, plan_jobs, train_to_registry
 
-FOLLOWED = "delta-forest-t10-S2"  # a model QUICK_TRAIN makes
-DETECTOR = "delta-forest-t00-S2"
+FOLLOWED = PREDICTOR  # the demo's models, made by QUICK_TRAIN
 
 
 def make_registry(root: Path) -> tuple[Path, Path]:
-    """A quick dataset and the QUICK_TRAIN models trained on it: (dataset, registry)."""
-    data_dir, registry = root / "dataset", root / "models"
-    collect(data_dir, seed=0, config=QUICK_COLLECT, workers=2, progress=False)
-    data = TrainingData(data_dir)
-    train_to_registry(plan_jobs(QUICK_TRAIN, data.objects), data, Registry(registry), 0, 2)
-    return data_dir, registry
+    """The demo's quick dataset and models (QUICK_TRAIN) under `root`: (dataset, registry)."""
+    return root / "dataset", prepare(root)
 
 
 @dataclass

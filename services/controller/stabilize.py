@@ -113,9 +113,8 @@ class Stabilizer:
         """The command for the frame after `pred.seq`, or None if the stream is not ours."""
         if self.config.model and pred.model != self.config.model:
             return None
-        self._last_prediction_ns, self._last_seq, self._last_stamp = now_ns, pred.seq, pred.stamp_ns
-        if self.mode == "safe" and self._predictor_alive:
-            self.mode = self._resume_mode
+        self._last_seq, self._last_stamp = pred.seq, pred.stamp_ns
+        self.on_alive(now_ns)  # a fresh prediction leaves safe mode if the predictor is there
         if self.mode == "safe":
             return self._command(pred, np.zeros(3))
         return self._command(pred, self._law(pred))
