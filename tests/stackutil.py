@@ -13,11 +13,12 @@ import zenoh
 
 from slipguard.bus.config import zenoh_config
 from slipguard.bus.keys import Keys
-from slipguard.demo import PREDICTOR, prepare
+from slipguard.demo import DETECTOR, PREDICTOR, prepare
 from slipguard.driver import StackDriver
 from slipguard.launcher import Launcher, Plan, plan_stack, slipguard_stack
 
-FOLLOWED = PREDICTOR  # the demo's models, made by QUICK_TRAIN
+FOLLOWED = PREDICTOR  # the demo's models (QUICK_TRAIN): prediction 100 ms ahead
+__all__ = ["DETECTOR", "FOLLOWED", "make_registry", "running_stack"]
 
 
 def make_registry(root: Path) -> tuple[Path, Path]:
