@@ -9,9 +9,11 @@ keeps every frame, prediction, command and arm state of the trial (equality test
 from __future__ import annotations
 
 import queue
+import secrets
 import threading
 import time
 
+import msgspec
 import zenoh
 
 from slipguard.bus.keys import Keys
@@ -83,7 +85,9 @@ class StackDriver:
         return on_sample
 
     def run(self, spec: TrialSpec, timeout_s: float | None = None) -> TrialResult:
-        """Run one trial and return how it ended (TrialError if it could not run)."""
+        """Run one trial and return how it ended (TrialError if it could not run). The spec
+        goes out with a fresh attempt id (`run`): only the result echoing it ends the wait."""
+        spec = msgspec.structs.replace(spec, run=secrets.randbits(63))
         with self._lock:
             self.trace = Trace()
         while not self._results.empty():
@@ -98,7 +102,7 @@ class StackDriver:
             except queue.Empty:
                 why = f"trial {spec.trial}: no result from the arm in {wait:g} s"
                 raise TrialError(why) from None
-            if result.trial == spec.trial:
+            if (result.trial, result.run) == (spec.trial, spec.run):
                 break
         if self.record:  # the last frame's messages travel other links than the result
             settle = time.monotonic() + SETTLE_S

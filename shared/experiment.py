@@ -9,11 +9,12 @@ is stored at once (a trace .npz, then one JSON line), so a stopped campaign resu
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import msgspec
 import numpy as np
@@ -34,8 +35,13 @@ from slipguard.messages import TrialResult, TrialSpec
 from slipguard.runner import Trace
 from slipguard.trials import exit_velocity, partner_trial
 
+if TYPE_CHECKING:
+    from slipguard.driver import StackDriver
+    from slipguard.predictor.train import TrainConfig
+
 CAMPAIGN_TARGET_PDC = (*TARGET_PDC, 150.0, 250.0, 350.0, 430.0)
 PARTNER_RAMP = 0.05  # m/s^2: delta(t) = 0.02 m/s + 0.05 m/s^2 x time in slip (§4.6, capped)
+PARTNER_SESSION_S = TRIAL_MAX_S  # a partner session: the §3.6 trial length, without its 2 s rule
 
 
 class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
@@ -89,8 +95,11 @@ class PartnerCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, k
     seed: Annotated[int, Meta(ge=0)] = 0
     squeeze_factor: Annotated[float, Meta(gt=0.0)] = 3.0  # the partner's squeeze / hold force
     n_estimators: Annotated[int, Meta(ge=1)] = 50
-    no_slip_end_s: Annotated[float, Meta(gt=0.0)] = NO_SLIP_END_S
-    trial_max_s: Annotated[float, Meta(gt=0.0)] = TRIAL_MAX_S
+    # §3.7 has no 2 s rule: the experimenter keeps moving, so a session runs until the
+    # controller has seen no slip for PARTNER_SESSION_S (or that long after its first slip);
+    # with §3.6's 2 s a quiet controller ended the session while the partner still moved.
+    no_slip_end_s: Annotated[float, Meta(gt=0.0)] = PARTNER_SESSION_S
+    trial_max_s: Annotated[float, Meta(gt=0.0)] = PARTNER_SESSION_S
 
     def __post_init__(self) -> None:
         if bad := [f for f in self.features if f not in FEATURES]:
@@ -98,7 +107,8 @@ class PartnerCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, k
 
 
 QUICK_PARTNER = PartnerCampaign(
-    features=["delta", "spectral"], horizons=[0, 10], trials=1, n_estimators=10
+    features=["delta", "spectral"], horizons=[0, 10], trials=1, n_estimators=10,
+    no_slip_end_s=3.0, trial_max_s=3.0,
 )  # fmt: skip
 
 
@@ -121,27 +131,34 @@ class PlannedTrial:
     repetition: int
 
 
+def plane_repetitions(c: PlaneCampaign) -> list[tuple[str, int, int, list[float]]]:
+    """(object, repetition, seed, exit velocity) of every repetition, object-major: repetition
+    r of an object meets this exit and seed under every feature and horizon (paired)."""
+    return [
+        (obj, rep, c.seed * 100_000 + i * 1000 + rep,
+         exit_velocity(np.random.default_rng([c.seed, i, rep])).tolist())
+        for i, obj in enumerate(c.objects)
+        for rep in range(c.trials)
+    ]  # fmt: skip
+
+
 def plane_trials(c: PlaneCampaign) -> list[PlannedTrial]:
-    """Every trial of the campaign, numbered in a fixed order. Repetition r of an object meets
-    the same exit velocity and seed under every feature and horizon (a paired design)."""
+    """Every trial of the campaign, numbered in a fixed order (see `plane_repetitions`)."""
     out: list[PlannedTrial] = []
-    for i, obj in enumerate(c.objects):
-        for rep in range(c.trials):
-            seed = c.seed * 100_000 + i * 1000 + rep
-            velocity = exit_velocity(np.random.default_rng([c.seed, i, rep])).tolist()
-            for feature in c.features:
-                for tau in c.horizons:
-                    spec = TrialSpec(
-                        trial=len(out), scenario="plane", object=obj, seed=seed,
-                        model=model_for(feature, tau, obj), exit_velocity=velocity,
-                        pin_factor=c.pin_factor, no_slip_end_s=c.no_slip_end_s,
-                        trial_max_s=c.trial_max_s, settle_s=c.settle_s, end_on_drop=True,
-                    )  # fmt: skip
-                    out.append(PlannedTrial(spec, feature, tau, rep))
+    for obj, rep, seed, velocity in plane_repetitions(c):
+        for feature in c.features:
+            for tau in c.horizons:
+                spec = TrialSpec(
+                    trial=len(out), scenario="plane", object=obj, seed=seed,
+                    model=model_for(feature, tau, obj), exit_velocity=velocity,
+                    pin_factor=c.pin_factor, no_slip_end_s=c.no_slip_end_s,
+                    trial_max_s=c.trial_max_s, settle_s=c.settle_s, end_on_drop=True,
+                )  # fmt: skip
+                out.append(PlannedTrial(spec, feature, tau, rep))
     return out
 
 
-def train_config(c: PlaneCampaign | PartnerCampaign):
+def train_config(c: PlaneCampaign | PartnerCampaign) -> TrainConfig:
     """The `slipguard train` config of every model the campaign follows (S3 per object for the
     plane, S2 for the partner's novel object)."""
     from slipguard.predictor.train import ModelSpec, TrainConfig
@@ -361,17 +378,23 @@ def run_in_process(
 ) -> None:
     """Run `todo` over a spawn pool of `workers` processes, storing each trial as it ends;
     `sensor_seed` is the simulated sensor the models were trained with (the dataset's seed)."""
+    jobs = [(p, str(registry), sensor_seed) for p in sorted(todo, key=lambda p: p.spec.model)]
+    run_pool(_in_process, jobs, store, workers, progress)
+
+
+def run_pool(fn, jobs: list, store: ResultStore, workers: int = 2, progress: bool = True) -> None:
+    """`fn(job) -> (row, arrays)` over a spawn pool (or inline with one worker), each result
+    stored as it arrives; `fn` must be importable (a module-level function)."""
     import multiprocessing as mp
 
     from tqdm import tqdm
 
-    jobs = [(p, str(registry), sensor_seed) for p in sorted(todo, key=lambda p: p.spec.model)]
     with tqdm(total=len(jobs), desc="trials", unit="trial", disable=not progress) as bar:
         if workers <= 1:
-            done = map(_in_process, jobs)
+            done = map(fn, jobs)
         else:
             pool = mp.get_context("spawn").Pool(workers)
-            done = pool.imap_unordered(_in_process, jobs)
+            done = pool.imap_unordered(fn, jobs)
         try:
             for row, arrays in done:
                 store.add(row, arrays)
@@ -435,9 +458,8 @@ def run_lockstep(
 
 def lockstep_stack(
     registry: Path, index: int = 0, log_dir: Path | None = None, sensor_seed: int = 0
-):
+) -> contextlib.AbstractContextManager[StackDriver]:
     """A context manager: the four services (serving each trial's model) and a recording driver."""
-    import contextlib
     import tempfile
 
     import zenoh

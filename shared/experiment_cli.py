@@ -1,4 +1,4 @@
-"""`slipguard experiment plane|partner`: the stabilization campaigns of §3.6 and §3.7.
+"""`slipguard experiment plane|partner|window`: the stabilization campaigns of §3.6 and §3.7.
 
 Collects the training dataset (unless given), trains the campaign's models (once: S3 per
 object for the plane, S2 for the partner's novel cup), runs the trials through the four
@@ -30,6 +30,7 @@ from slipguard.experiment import (
     plane_trials,
     run_in_process,
     run_lockstep,
+    run_pool,
 )
 
 
@@ -83,6 +84,33 @@ def trace_trial(rows: list[dict]) -> dict:
     return min(rows, key=rank)
 
 
+def partner_legend(store: ResultStore) -> str:
+    """What a partner session is and what the table's columns measure (Markdown)."""
+    import json
+
+    from slipguard import experiment_stats as st
+
+    path = store.root / "campaign.json"
+    c = json.loads(path.read_text()) if path.exists() else {}
+    session = (
+        f"until it has seen no slip for {c['no_slip_end_s']:g} s, or {c['trial_max_s']:g} s "
+        "after its first slip"
+        if c
+        else "by the campaign's ending rules"
+    )
+    return (
+        "A session: the simulated partner squeezes the cup against the pad, then moves it with "
+        f"random, changing velocities; the controller follows its model {session}. "
+        "Reaction: from a partner move's onset to the first change of the commanded normal "
+        f"velocity by more than {st.REACTION_CMD_MPS * 1e3:g} mm/s (cmd) or to the finger "
+        f"leaving its path by {st.REACTION_MOVE_M * 1e3:g} mm (motion); responded: the share "
+        f"of moves answered before the next move (at most {st.REACTION_WINDOW_S:g} s); "
+        "chance: the same share measured from instants halfway between moves, where nothing "
+        "happened: what a controller switching on its own reaches. Oscillation: sign changes "
+        "and press bursts of the finger's normal velocity while stabilizing, and its RMS."
+    )
+
+
 def partner_report(store: ResultStore) -> str:
     """The partner table (Markdown), its summary plot and one trial's trace."""
     from slipguard import experiment_plots as plots
@@ -96,6 +124,7 @@ def partner_report(store: ResultStore) -> str:
     plot_shown_trial(store, rows, "partner_trace.png")
     parts = [
         f"# Human-partner stabilization ({len(rows)} trials, {rows[0]['object']})",
+        partner_legend(store),
         st.partner_table_md(summary),
         "![partner summary](partner_summary.png)\n\n![a partner trial](partner_trace.png)",
     ]
@@ -157,6 +186,34 @@ def run_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_window(args: argparse.Namespace) -> int:
+    """`slipguard experiment window`: the reaction-window trials (in-process, resumable)."""
+    from slipguard.reaction_window import (
+        QUICK_WINDOW,
+        WindowCampaign,
+        window_job,
+        window_report,
+        window_trials,
+    )
+
+    if args.quick and args.config:
+        raise ConfigError("--quick and --config exclude each other")
+    if args.workers < 1:
+        raise ConfigError(f"--workers {args.workers}: need at least 1")
+    c = QUICK_WINDOW if args.quick else load_config(WindowCampaign, args.config)
+    store = ResultStore((args.out or Path("runs") / "window") / "window", settings=c)
+    planned = window_trials(c)
+    done = store.done()
+    todo = [(p, args.sensor_seed) for p in planned if p.spec.trial not in done]
+    print(f"{len(planned)} trials, {len(done)} stored, {len(todo)} to run (in-process)")
+    start = time.perf_counter()
+    run_pool(window_job, todo, store, args.workers)
+    print(window_report(store))
+    print(f"{len(todo)} trials in {time.perf_counter() - start:.0f} s; report: "
+          f"{store.root / 'report.md'}")  # fmt: skip
+    return 0
+
+
 def add_subcommand(sub: argparse._SubParsersAction) -> None:
     """`slipguard experiment plane`."""
     p = sub.add_parser(
@@ -176,3 +233,18 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         c.add_argument("--in-process", action="store_true", help="compose the cores directly")
         c.add_argument("--workers", type=int, default=2, help="processes or stacks (default 2)")
         c.set_defaults(run=run_campaign)
+    w = which.add_parser(
+        "window", help="how late may the controller react? (a scripted trigger, no model)",
+        description="The fixed-plane trial (§3.6) with a scripted trigger instead of a model: "
+        "eq. (11) starts d frames into the exit and stays on, so success depends on the "
+        "reaction delay alone; the plane campaign's exits and seeds. Runs in-process (no "
+        "model, no stack); settings: WindowCampaign (objects, delays, trials, seed, "
+        "pin_factor, settle_s, trial_max_s).",
+    )  # fmt: skip
+    w.add_argument("--out", type=Path, help="campaign directory (default runs/window)")
+    w.add_argument("--quick", action="store_true", help="a small campaign (tests, demos)")
+    w.add_argument("--config", type=Path, help="TOML settings (WindowCampaign)")
+    w.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    w.add_argument("--sensor-seed", type=int, default=0,
+                   help="simulated BioTac: the training dataset's seed (default 0)")  # fmt: skip
+    w.set_defaults(run=run_window)

@@ -178,6 +178,8 @@ class TrialSpec(_Message, frozen=True, kw_only=True):
     max_frames: Annotated[int, Meta(ge=1)] = 2000
     settle_s: Annotated[float, Meta(ge=0.0)] = 0.0  # held still after contact before the exit
     end_on_drop: bool = False  # the trial ends once the object has dropped (campaigns)
+    run: Seq = 0  # the driver's attempt id, echoed in the TrialResult: a retry of a trial
+    # number is never answered by the result (or the abort) of an earlier attempt
 
 
 class TrialResult(_Message, frozen=True, kw_only=True):
@@ -190,6 +192,7 @@ class TrialResult(_Message, frozen=True, kw_only=True):
     dropped: bool  # the object fell from where it was held (failure, §3.6)
     end: str  # "done" (the controller's §3.6 rules), "max_frames", or "aborted: <why>"
     pinned_force: Annotated[float, Meta(ge=0.0)] = 0.0  # N at the start of the hold
+    run: Seq = 0  # the spec's attempt id
 
 
 class ModelSwap(_Message, frozen=True, kw_only=True):

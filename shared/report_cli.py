@@ -1,8 +1,8 @@
 """`slipguard report`: one Markdown report of the campaigns next to the paper's findings.
 
-Reads the stored campaigns (`slipguard experiment plane|partner`), re-makes their tables and
-figures, and checks each finding of the paper (§4.5, §4.6) against our numbers, saying plainly
-whether they agree.
+Reads the stored campaigns (`slipguard experiment plane|partner|window`), re-makes their tables
+and figures, and checks each finding of the paper (§4.5, §4.6) against our numbers, saying
+plainly whether they agree.
 """
 
 from __future__ import annotations
@@ -127,13 +127,41 @@ def plane_why(store: ResultStore, rows: list[dict]) -> str:
     )
 
 
+def window_why(window: Path, plane_rows: list[dict]) -> str:
+    """The reaction-window trials (`slipguard experiment window`) next to the campaign: the
+    success a sustained response reaches per reaction delay, and how soon the models react."""
+    from slipguard.reaction_window import window_table, window_table_md
+
+    rows = ResultStore(window, readonly=True).rows()
+    if not rows:
+        return f"### plane: reaction window\n\nNo window trials stored in {window}."
+    table = window_table(rows)
+    first = min(d for _, d in table)
+    held = sum(table[k][0] for k in table if k[1] == first)
+    total = sum(table[k][1] for k in table if k[1] == first)
+    ours = sum(not r["dropped"] for r in plane_rows)
+    return (
+        "### plane: reaction window (how late may the controller react?)\n\n"
+        "`slipguard experiment window`: the same exits and seeds with a scripted trigger in "
+        "place of a model; eq. (11) starts d frames into the exit and stays on. A model can "
+        "only gain from a longer horizon where this table still holds objects at delays the "
+        "models do not reach:\n\n"
+        + window_table_md(rows)
+        + f"\n\nReacting {first} frame(s) into the exit with a sustained response holds "
+        f"{held}/{total} ({100 * held / total:.0f} %); the campaign's models held "
+        f"{ours}/{len(plane_rows)} ({100 * ours / len(plane_rows):.0f} %)."
+    )
+
+
 def findings_md(findings: list[tuple[str, str, str]]) -> str:
     lines = ["| the paper found | we measure | verdict |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in findings]
     return "\n".join(lines)
 
 
-def write_report(plane: Path | None, partner: Path | None, out: Path) -> Path:
+def write_report(
+    plane: Path | None, partner: Path | None, out: Path, window: Path | None = None
+) -> Path:
     """The report (Markdown, figures beside it) of whichever campaigns are stored."""
     from slipguard.experiment_cli import partner_report, plane_report
 
@@ -161,6 +189,8 @@ def write_report(plane: Path | None, partner: Path | None, out: Path) -> Path:
                   findings_md(findings(rows))]  # fmt: skip
         if name == "plane":
             parts.append(plane_why(store, rows))
+            if window is not None and (window / "results.jsonl").exists():
+                parts.append(window_why(window, rows))
     out.write_text("\n\n".join(parts) + "\n")
     return out
 
@@ -175,12 +205,14 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plane", type=Path, default=Path("runs/plane/plane"), help="plane store")
     p.add_argument("--partner", type=Path, default=Path("runs/partner/partner"),
                    help="partner store")  # fmt: skip
+    p.add_argument("--window", type=Path, default=Path("runs/window/window"),
+                   help="reaction-window store (`slipguard experiment window`)")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("runs/report.md"), help="report file")
     p.set_defaults(run=lambda args: _run(args))
 
 
 def _run(args: argparse.Namespace) -> int:
-    path = write_report(args.plane, args.partner, args.out)
+    path = write_report(args.plane, args.partner, args.out, args.window)
     print(path.read_text())
     print(f"report: {path}")
     return 0

@@ -9,8 +9,9 @@ process, for experiments and tests (DESIGN §3). Lockstep order per frame k:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from slipguard.constants import FRAME_DT
 from slipguard.controller.stabilize import idle_command
@@ -23,6 +24,11 @@ from slipguard.messages import (
     TrialSpec,
     VelocityCommand,
 )
+
+if TYPE_CHECKING:
+    from slipguard.arm.core import ScenarioCore
+    from slipguard.controller.stabilize import Stabilizer
+    from slipguard.sensor.core import SimSensorCore
 
 
 class PredictorLike(Protocol):
@@ -44,7 +50,12 @@ class Trace:
 
 
 def run_loop(
-    arm, sensor, predictor: PredictorLike, controller, max_frames: int, end_on_drop: bool = False
+    arm: ScenarioCore,
+    sensor: SimSensorCore,
+    predictor: PredictorLike,
+    controller: Stabilizer,
+    max_frames: int,
+    end_on_drop: bool = False,
 ) -> Trace:
     """Run the lockstep loop until the controller is done, `max_frames` frames passed, or (with
     `end_on_drop`) the arm's object has dropped."""
@@ -73,7 +84,7 @@ def run_loop(
     return trace
 
 
-def trial_result(spec: TrialSpec, arm, frames: int, end: str) -> TrialResult:
+def trial_result(spec: TrialSpec, arm: ScenarioCore, frames: int, end: str) -> TrialResult:
     """How a trial ended, from the arm core's ground truth."""
     return TrialResult(
         trial=spec.trial,
@@ -83,10 +94,11 @@ def trial_result(spec: TrialSpec, arm, frames: int, end: str) -> TrialResult:
         dropped=arm.dropped,
         end=end,
         pinned_force=float(arm.pinned_force),
+        run=spec.run,
     )
 
 
-def trial_end(spec: TrialSpec, arm, cmd: VelocityCommand) -> str | None:
+def trial_end(spec: TrialSpec, arm: ScenarioCore, cmd: VelocityCommand) -> str | None:
     """Why the trial ends after `cmd` (None: it goes on); the arm service asks the same."""
     if cmd.mode == "done":
         return "done"
@@ -99,12 +111,24 @@ def trial_end(spec: TrialSpec, arm, cmd: VelocityCommand) -> str | None:
 
 def run_trial(spec: TrialSpec, predictor: PredictorLike, *, sensor_seed: int = 0) -> Trace:
     """One trial of `spec` in-process: the cores every service builds, composed directly."""
+    predictor.reset()
+    return run_composed(spec, lambda _controller: predictor, sensor_seed=sensor_seed)
+
+
+def run_composed(
+    spec: TrialSpec,
+    predictor_for: Callable[[Stabilizer], PredictorLike],
+    *,
+    sensor_seed: int = 0,
+) -> Trace:
+    """One trial of `spec` whose predictor is made from the trial's controller (a scripted
+    trigger reads the controller's state; a model ignores it)."""
     from slipguard.trials import arm_core, controller_core, sensor_core
 
-    predictor.reset()
     arm = arm_core(spec)
     try:
         sensor, controller = sensor_core(spec, sensor_seed), controller_core(spec)
+        predictor = predictor_for(controller)
         trace = run_loop(arm, sensor, predictor, controller, spec.max_frames, spec.end_on_drop)
         end = trial_end(spec, arm, trace.commands[-1])
         trace.result = trial_result(spec, arm, len(trace.commands), end)

@@ -7,10 +7,17 @@ wall (-x, the wall's normal) is N(0.05, 0.05) m/s, until slip is predicted; from
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from slipguard.constants import EXIT_LATERAL_STD, EXIT_NORMAL_MEAN, EXIT_NORMAL_STD, REST_FRAMES
 from slipguard.messages import TrialSpec
+
+if TYPE_CHECKING:  # the cores import pybullet, scipy, onnx: only when a trial is built
+    from slipguard.arm.core import ScenarioCore
+    from slipguard.controller.stabilize import Stabilizer
+    from slipguard.sensor.core import SimSensorCore
 
 WALL_EXIT = np.array([-1.0, 0.0, 0.0])  # away from the wall's face (scene.WALL_X, normal -x)
 SCENARIOS = ("plane", "partner")
@@ -63,7 +70,7 @@ def check_spec(spec: TrialSpec) -> TrialSpec:
 
 
 # --- the cores of one trial (the services build exactly these) ------------------------------
-def arm_core(spec: TrialSpec):
+def arm_core(spec: TrialSpec) -> ScenarioCore:
     """The arm's scenario core for `spec` (pybullet world; close() it when done)."""
     from slipguard.arm.core import PlaneArmCore, PlaneScenario
 
@@ -83,7 +90,7 @@ def sensor_core(
     sensor_seed: int = 0,
     sensor_id: str = "biotac0",
     rest_frames: int = REST_FRAMES,
-):
+) -> SimSensorCore:
     """The simulated BioTac of a trial: the physical sensor is `sensor_seed` (the dataset seed
     the models were trained on, as collect.py builds it), the noise follows the trial's seed
     (trials of one seed meet the same noise, whichever model they follow)."""
@@ -95,7 +102,7 @@ def sensor_core(
     return SimSensorCore(model, rest_frames)
 
 
-def controller_core(spec: TrialSpec, **limits: float):
+def controller_core(spec: TrialSpec, **limits: float) -> Stabilizer:
     """The eq. (11) stabilizer following `spec.model`; `limits` are other StabilizerConfig
     fields (max_pdc, max_speed, stale_ms)."""
     from slipguard.controller.stabilize import Stabilizer, StabilizerConfig

@@ -34,7 +34,15 @@ from slipguard.bus import (
     message_type,
     zenoh_config,
 )
-from slipguard.messages import ArmState, BioTacFrame, ContactState, VelocityCommand, decode, encode
+from slipguard.messages import (
+    ArmState,
+    BioTacFrame,
+    ContactState,
+    SensorBaseline,
+    VelocityCommand,
+    decode,
+    encode,
+)
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy" / "zenoh"
 WAIT_S = 30.0  # generous: the machine is shared and slow; no test asserts a duration
@@ -309,6 +317,29 @@ def test_a_full_inbox_drops_the_oldest_and_handler_errors_are_counted(pair):
     h = a.health()
     assert (h.dropped, h.received, h.errors) == (47, 3, 3)
     assert "RuntimeError: core bug" in h.last_error
+
+
+def test_an_ordered_subscription_counts_drops_and_receipts_under_the_same_keys(pair):
+    a, b = pair
+    frames, baseline = a.keys.frame("ff"), a.keys.baseline("ff")
+    got: list[int] = []
+    routes = {frames: (BioTacFrame, lambda f: got.append(f.seq)),
+              baseline: (SensorBaseline, lambda m: got.append(-1))}  # fmt: skip
+    a.subscribe_ordered(a.keys.sensor("ff"), routes, capacity=4)
+    pub_f, pub_b = b.session.declare_publisher(frames), b.session.declare_publisher(baseline)
+    wait_matched(pub_f)
+    wait_matched(pub_b)
+    pub_b.put(encode(SensorBaseline(stamp_ns=0, values=[0.0] * 44, frames=20)))
+    for seq in range(20):  # a's loop is not running: the lane fills up
+        pub_f.put(encode(heartbeat.rest_frame(seq, seq)))
+    end = time.monotonic() + WAIT_S
+    while a.counters.get(frames, "dropped") < 16 and time.monotonic() < end:
+        time.sleep(0.02)
+    a.spin(0.2)
+    assert got == [16, 17, 18, 19], "the newest frames should survive, in order"
+    assert a.counters.get(baseline, "dropped") == 1  # the oldest item went first
+    assert (a.counters.get(frames, "dropped"), a.counters.get(frames, "received")) == (16, 4)
+    assert a.counters.get(a.keys.sensor("ff"), "dropped") == 0
 
 
 # -- liveliness ------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from msgspec.structs import replace
 from stackutil import FOLLOWED, by_seq, make_registry, running_stack, without_latency
 
 from slipguard.constants import NOVEL_OBJECT
+from slipguard.driver import TrialError
 from slipguard.features import make_feature
 from slipguard.messages import ModelSwap, SlipPrediction, decode, encode
 from slipguard.predictor.core import PredictorCore
@@ -30,8 +31,13 @@ def in_process(spec, registry):
     return run_trial(spec, PredictorCore(load_registry(registry)))
 
 
+def same_result(got, want):
+    """Equal but for the attempt id the driver gives every run."""
+    return got is not None and got.run != 0 and replace(got, run=0) == replace(want, run=0)
+
+
 def assert_same_trial(got, want):
-    assert got.result == want.result
+    assert same_result(got.result, want.result)
     assert by_seq(got.frames) == want.frames
     assert by_seq(got.arm) == want.arm
     assert without_latency(got.predictions) == without_latency(want.predictions)
@@ -57,8 +63,22 @@ def test_lockstep_stack_equals_the_in_process_trial(models, router, scenario):
     with running_stack(registry, "lockstep", router=router) as stack:
         result = stack.driver.run(spec)
         got = stack.driver.trace
-    assert result == want.result
+    assert same_result(result, want.result)
     assert_same_trial(got, want)
+
+
+def test_a_retried_trial_number_is_not_answered_by_its_earlier_attempt(models):
+    """A trial given up on (the driver's wait timed out) and started again under the same
+    number: the arm aborts the first attempt, and that abort is not taken for the retry's
+    result."""
+    _, registry = models
+    spec = plane_trial(7, "box", FOLLOWED, seed=3)
+    long = replace(spec, max_frames=2000, trial_max_s=60.0, no_slip_end_s=60.0)
+    with running_stack(registry, "lockstep") as stack:
+        with pytest.raises(TrialError, match="no result"):
+            stack.driver.run(long, timeout_s=0.5)  # still running when the driver gives up
+        result = stack.driver.run(replace(spec, max_frames=120))
+    assert (result.trial, result.end, result.frames) == (7, "max_frames", 120), result
 
 
 def new_version(dataset, name, seed):

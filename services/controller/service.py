@@ -100,7 +100,9 @@ class ControllerService:
 
     def on_result(self, result: TrialResult) -> None:
         """The arm ended the trial (max_frames, abort): stop following it (no watchdog)."""
-        if self.ctl is not None and self.spec is not None and result.trial == self.spec.trial:
+        if self.ctl is None or self.spec is None:
+            return
+        if (result.trial, result.run) == (self.spec.trial, self.spec.run):  # not an old attempt
             log.info("trial %d ended by the arm (%s)", result.trial, result.end)
             self.ctl = None
             self.shell.state["mode"] = "-"

@@ -76,7 +76,7 @@ class Stabilizer:
         self._rotation = np.eye(3)
         self._normal: np.ndarray | None = None  # world frame, toward the object
         self._contact_since = 0  # seq at which contact was first seen
-        self._exit_since = 0  # seq at which the exit motion began (after the settle)
+        self._exit_since: int | None = None  # seq at which the exit motion began (after settle)
         self._active_since: int | None = None  # seq at which stabilization began
         self._last_slip: int | None = None  # seq of the last slip prediction
         self._slip_since: int | None = None  # seq the current slip run began
@@ -102,6 +102,11 @@ class Stabilizer:
 
     def on_predictor_alive(self, alive: bool) -> None:
         self._predictor_alive = alive
+
+    @property
+    def exit_seq(self) -> int | None:
+        """The frame at which the exit motion began (None before the settle ended)."""
+        return self._exit_since
 
     @property
     def predictor_alive(self) -> bool:

@@ -90,7 +90,7 @@ class _Lane:
 class _Inbox:
     """All lanes of a shell; the loop takes the oldest item across lanes."""
 
-    def __init__(self, on_drop: Callable[[_Lane], None]) -> None:
+    def __init__(self, on_drop: Callable[[_Lane, Any], None]) -> None:
         self._cond = threading.Condition(threading.Lock())
         self._lanes: list[_Lane] = []
         self._n = 0
@@ -115,7 +115,7 @@ class _Inbox:
             lane.items.append((self._n, item))
             self._cond.notify()
         if evicted is not None:
-            self._on_drop(lane)
+            self._on_drop(lane, evicted)
             if lane.evict is not None:
                 lane.evict(evicted)
 
@@ -189,7 +189,8 @@ class ServiceShell:
         self.counters = Counters()
         self._log = log or logging.getLogger(f"slipguard.bus.{bus.name}")
         self._warn = _RateLimitedLog(self._log).warn
-        self._inbox = _Inbox(lambda lane: self.counters.add(lane.key, "dropped"))
+        self._inbox = _Inbox(self._count_drop)
+        self._ordered: dict[str, dict] = {}  # subscribe_ordered: pattern -> routes
         self._control = self._inbox.lane("control", CONTROL_CAPACITY, self._run_control)
         self._control.evict = self._evict_control
         self._session: zenoh.Session | None = None
@@ -304,7 +305,15 @@ class ServiceShell:
                 return
             self._deliver(item[1], route[0], route[1], None, False, item)
 
+        self._ordered[pattern] = routes
         self._listen(pattern, self._inbox.lane(pattern, capacity, deliver))
+
+    def _count_drop(self, lane: _Lane, item: Any) -> None:
+        """A full lane evicted `item`: count it where its receipt would have been counted (an
+        ordered lane's samples under their concrete key)."""
+        routes = self._ordered.get(lane.key, {})
+        key = item[1] if isinstance(item, tuple) and item[1] in routes else lane.key
+        self.counters.add(key, "dropped")
 
     def _listen(self, key_expr: str, lane: _Lane) -> None:
         """One zenoh subscriber whose callback (a zenoh thread) only copies into `lane`."""

@@ -1,0 +1,76 @@
+"""The reaction window: a scripted trigger starts eq. (11) d frames into the exit of a real
+fixed-plane trial (pybullet, the BioTac model, the Stabilizer), stored and resumed like the
+campaigns, and reported next to them."""
+
+import subprocess
+import sys
+
+import numpy as np
+
+from slipguard.experiment import PlaneCampaign, ResultStore, plane_trials
+from slipguard.reaction_window import (
+    WindowCampaign,
+    run_window_trial,
+    window_table,
+    window_trials,
+)
+from slipguard.report_cli import window_why
+
+BOX = WindowCampaign(objects=["box"], delays=[1, 20], trials=1, trial_max_s=1.5)
+
+
+def test_the_trials_share_the_plane_campaigns_exits_and_seeds():
+    window = window_trials(WindowCampaign(objects=["ball", "tape"], delays=[2, 5], trials=3))
+    plane = plane_trials(PlaneCampaign(objects=["ball", "tape"], trials=3))
+    exits = {(p.spec.object, p.repetition): (p.spec.seed, p.spec.exit_velocity) for p in plane}
+    assert len(window) == 2 * 3 * 2
+    for p in window:
+        assert (p.spec.seed, p.spec.exit_velocity) == exits[p.spec.object, p.repetition]
+    assert sorted({p.tau for p in window}) == [2, 5]
+
+
+def test_stabilization_starts_exactly_delay_frames_into_the_exit():
+    spec = window_trials(BOX)[0].spec
+    trace = run_window_trial(spec, delay=3)
+    modes = [c.mode for c in trace.commands]
+    exit_at, stab_at = modes.index("exit"), modes.index("stabilize")
+    assert stab_at - exit_at == 3
+    slips = [p.slip for p in trace.predictions]
+    seqs = [p.seq for p in trace.predictions]
+    assert not any(s for s, q in zip(slips, seqs, strict=True) if q < stab_at)
+    assert all(s for s, q in zip(slips, seqs, strict=True) if q >= stab_at)  # sustained
+    exit_cmds = np.array([c.linear for c in trace.commands[exit_at:stab_at]])
+    np.testing.assert_allclose(exit_cmds, np.tile(spec.exit_velocity, (3, 1)))
+
+
+def test_the_box_is_held_by_a_prompt_reaction_and_dropped_by_a_late_one():
+    prompt, late = window_trials(BOX)
+    assert (prompt.tau, late.tau) == (1, 20)
+    held = run_window_trial(prompt.spec, prompt.tau).result
+    lost = run_window_trial(late.spec, late.tau).result
+    assert not held.dropped and held.end == "done"
+    assert lost.dropped and lost.end == "dropped"
+
+
+def run_cli(out, config):
+    cmd = [sys.executable, "-m", "slipguard", "experiment", "window", "--out", str(out),
+           "--config", str(config), "--workers", "2"]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+
+
+def test_the_cli_stores_resumes_and_reports(tmp_path):
+    config = tmp_path / "window.toml"
+    config.write_text('objects = ["box"]\ndelays = [1, 20]\ntrials = 1\ntrial_max_s = 1.5\n')
+    first = run_cli(tmp_path / "w", config)
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert "2 trials, 0 stored, 2 to run" in first.stdout
+    store = ResultStore(tmp_path / "w" / "window")
+    assert window_table(store.rows()) == {("box", 1): (1, 1), ("box", 20): (0, 1)}
+    again = run_cli(tmp_path / "w", config)
+    assert "2 stored, 0 to run" in again.stdout and len(store.rows()) == 2
+    config.write_text('objects = ["box"]\ndelays = [1, 5]\n')
+    other = run_cli(tmp_path / "w", config)
+    assert other.returncode != 0 and "other settings" in other.stderr
+    text = window_why(store.root, [{"dropped": False}, {"dropped": True}])
+    assert "| box | 1/1 | 0/1 |" in text and "holds 1/1 (100 %)" in text
+    assert "held 1/2 (50 %)" in text
