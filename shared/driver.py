@@ -106,16 +106,26 @@ class StackDriver:
                 break
         if self.record:  # the last frame's messages travel other links than the result
             settle = time.monotonic() + SETTLE_S
-            while time.monotonic() < settle and not self._complete(result.frames):
+            while time.monotonic() < settle and not self._complete(result.frames, spec.model):
                 time.sleep(0.005)
         with self._lock:
             self.trace.result = result
         return result
 
-    def _complete(self, frames: int) -> bool:
+    def _complete(self, frames: int, model: str) -> bool:
+        """Every frame's arm state, BioTac frame and command recorded, and the followed
+        model's prediction for the last frame if its command answered one."""
         with self._lock:
             t = self.trace
-            return len(t.arm) >= frames and len(t.frames) >= frames and len(t.commands) >= frames
+            if len(t.arm) < frames or len(t.frames) < frames or len(t.commands) < frames:
+                return False
+            last = next((c for c in t.commands if c.seq == frames - 1), None)
+            if last is None:
+                return False
+            if last.mode in ("idle", "safe"):  # answered without a prediction
+                return True
+            return any(p.seq == frames - 1 and (not model or p.model == model)
+                       for p in reversed(t.predictions))  # fmt: skip
 
     def _start(self, service: str, spec: TrialSpec) -> None:
         key = self.keys.trial(service)

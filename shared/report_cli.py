@@ -8,12 +8,13 @@ plainly whether they agree.
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 from pathlib import Path
 
 import numpy as np
 
-from slipguard.constants import FRAME_HZ, TRIAL_MAX_S
+from slipguard.constants import FRAME_HZ, TIP_STIFFNESS_N_PER_M, TRIAL_MAX_S
 from slipguard.experiment import ResultStore
 
 # §4.5: Kruskal-Wallis p-values across horizons, per feature (the paper's numbers)
@@ -94,9 +95,9 @@ def partner_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
     return out
 
 
-def plane_why(store: ResultStore, rows: list[dict]) -> str:
-    """Numbers that explain the plane results: how soon after the exit slip is first said,
-    and how trials end (a reaction of a frame or two leaves tau_f nothing to add)."""
+def exit_delays(store: ResultStore, rows: list[dict]) -> dict[tuple[str, int], list[int]]:
+    """Per (feature, tau_f): frames from the exit's start to the first slip said (the
+    controller's first stabilize frame), over the trials that reached it."""
     delays: dict[tuple[str, int], list[int]] = {}
     for r in rows:
         mode = store.trace(r["trial"])["mode"].tolist()
@@ -104,30 +105,43 @@ def plane_why(store: ResultStore, rows: list[dict]) -> str:
             delays.setdefault((r["feature"], r["tau"]), []).append(
                 mode.index("stabilize") - mode.index("exit")
             )
+    return delays
+
+
+def median_delay(delays: dict[tuple[str, int], list[int]]) -> float:
+    """The median over every cell's trials (NaN without any)."""
+    return float(np.median(np.concatenate(list(delays.values())))) if delays else math.nan
+
+
+def plane_why(rows: list[dict], delays: dict[tuple[str, int], list[int]]) -> str:
+    """Numbers that explain the plane results: how soon after the exit slip is first said,
+    and how trials end (a reaction of a frame or two leaves tau_f nothing to add)."""
     lines = ["| feature | tau_f | frames from the exit to the first slip said (median) | "
              "trials |", "|---|---|---|---|"]  # fmt: skip
     for (f, t), d in sorted(delays.items()):
         lines.append(f"| {f} | {t} | {np.median(d):.0f} | {len(d)} |")
+    overall = median_delay(delays)
     ends: dict[str, int] = {}
     for r in rows:
         ends[r["end"].split(":")[0]] = ends.get(r["end"].split(":")[0], 0) + 1
     capped = sum(r["frames"] >= FRAME_HZ * TRIAL_MAX_S for r in rows)
     return (
         "### plane: why, where we can tell\n\n"
-        "When we looked for the cause (issue 5 note): the exit pulls the pad off a stiff "
-        "contact, so the pinned object is released within a few frames (pinning force over "
-        "the series stiffness of pad and object, over the exit speed: 0.3 frames for the "
-        "marker, 6 for the watering can), and the kinematic labels teach the models that a "
-        "finger moving in contact is slipping, so detectors and predictors both react on the "
-        "first exit frames and the horizon has little left to add. Here, per campaign cell:"
-        "\n\n"
+        "The exit is a random step of the arm's velocity: nothing in the frames before it "
+        "announces it, so no horizon can see it coming. Once it starts, the pad comes off a "
+        f"stiff contact (tip {TIP_STIFFNESS_N_PER_M:g} N/m in series with the object) and "
+        "the signal changes at once: over all cells the models say slip a median "
+        f"{overall:g} frame(s) into the exit (1 is the least a reaction can take; per cell "
+        "below). A longer horizon could only pay if the models reacted later than the object "
+        "can afford: the reaction window (next section, when measured) shows how late that "
+        "is per object.\n\n"
         + "\n".join(lines)
         + f"\n\nHow trials ended: {ends}; {capped} of {len(rows)} ran for 10 s or more (slip "
         "kept being said while the object was held at the pressure limit)."
     )
 
 
-def window_why(window: Path, plane_rows: list[dict]) -> str:
+def window_why(window: Path, plane_rows: list[dict], model_delay: float) -> str:
     """The reaction-window trials (`slipguard experiment window`) next to the campaign: the
     success a sustained response reaches per reaction delay, and how soon the models react."""
     from slipguard.reaction_window import window_table, window_table_md
@@ -136,20 +150,36 @@ def window_why(window: Path, plane_rows: list[dict]) -> str:
     if not rows:
         return f"### plane: reaction window\n\nNo window trials stored in {window}."
     table = window_table(rows)
-    first = min(d for _, d in table)
-    held = sum(table[k][0] for k in table if k[1] == first)
-    total = sum(table[k][1] for k in table if k[1] == first)
+
+    def held(d: int) -> str:
+        h, n = (
+            sum(table[k][0] for k in table if k[1] == d),
+            sum(table[k][1] for k in table if k[1] == d),
+        )
+        return f"{h}/{n} ({100 * h / n:.0f} %) at d = {d}"
+
+    delays = sorted({d for _, d in table})
     ours = sum(not r["dropped"] for r in plane_rows)
+    earliest = delays[0]
+    verdict = (
+        "so no model reacts later than the earliest possible reaction to an unannounced exit, "
+        "and a longer horizon has nothing to win here: the detectors are already as early as "
+        "a predictor could be. The paper's horizon effect needs a disturbance whose onset a "
+        "predictor can see before the slip (a slower, compliant release), which this exit is "
+        "not"
+        if model_delay <= earliest
+        else "so a model reacting earlier could still gain"
+    )
     return (
         "### plane: reaction window (how late may the controller react?)\n\n"
-        "`slipguard experiment window`: the same exits and seeds with a scripted trigger in "
-        "place of a model; eq. (11) starts d frames into the exit and stays on. A model can "
-        "only gain from a longer horizon where this table still holds objects at delays the "
-        "models do not reach:\n\n"
+        "`slipguard experiment window`: the campaign's exits and seeds with a scripted trigger "
+        "in place of a model: eq. (11) starts d frames into the exit and stays on (d = 1: the "
+        "second exit frame says slip, as the models do). Held / trials:\n\n"
         + window_table_md(rows)
-        + f"\n\nReacting {first} frame(s) into the exit with a sustained response holds "
-        f"{held}/{total} ({100 * held / total:.0f} %); the campaign's models held "
-        f"{ours}/{len(plane_rows)} ({100 * ours / len(plane_rows):.0f} %)."
+        + f"\n\nA sustained response holds {'; '.join(held(d) for d in delays[:3])}; the "
+        f"campaign's models held {ours}/{len(plane_rows)} "
+        f"({100 * ours / len(plane_rows):.0f} %), reacting a median {model_delay:g} frame(s) "
+        f"into the exit, {verdict}."
     )
 
 
@@ -167,8 +197,9 @@ def write_report(
 
     out.parent.mkdir(parents=True, exist_ok=True)
     parts = ["# Grip stabilization on the simulated rig: our campaigns next to the paper",
-             "Regenerate with `slipguard report` after `slipguard experiment plane` and "
-             "`slipguard experiment partner` (both resumable)."]  # fmt: skip
+             "Regenerate with `slipguard report` after `slipguard experiment plane`, "
+             "`slipguard experiment partner` and `slipguard experiment window` (all "
+             "resumable)."]  # fmt: skip
     for name, root, section, findings in (
         ("plane", plane, plane_report, plane_findings),
         ("partner", partner, partner_report, partner_findings),
@@ -188,9 +219,10 @@ def write_report(
         parts += [body.replace("# ", "## ", 1), f"### {name}: paper vs ours",
                   findings_md(findings(rows))]  # fmt: skip
         if name == "plane":
-            parts.append(plane_why(store, rows))
+            delays = exit_delays(store, rows)
+            parts.append(plane_why(rows, delays))
             if window is not None and (window / "results.jsonl").exists():
-                parts.append(window_why(window, rows))
+                parts.append(window_why(window, rows, median_delay(delays)))
     out.write_text("\n\n".join(parts) + "\n")
     return out
 

@@ -71,6 +71,9 @@ def test_the_cli_stores_resumes_and_reports(tmp_path):
     config.write_text('objects = ["box"]\ndelays = [1, 5]\n')
     other = run_cli(tmp_path / "w", config)
     assert other.returncode != 0 and "other settings" in other.stderr
-    text = window_why(store.root, [{"dropped": False}, {"dropped": True}])
-    assert "| box | 1/1 | 0/1 |" in text and "holds 1/1 (100 %)" in text
-    assert "held 1/2 (50 %)" in text
+    text = window_why(store.root, [{"dropped": False}, {"dropped": True}], model_delay=1.0)
+    assert (
+        "| box | 1/1 | 0/1 |" in text and "holds 1/1 (100 %) at d = 1; 0/1 (0 %) at d = 20" in text
+    )
+    assert "held 1/2 (50 %)" in text and "nothing to win" in text
+    assert "could still gain" in window_why(store.root, [{"dropped": False}], model_delay=3.0)
