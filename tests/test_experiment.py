@@ -12,6 +12,8 @@ import msgspec
 import numpy as np
 import pytest
 
+from slipguard.campaign_bench import SERVICES, bench_campaign
+from slipguard.campaign_bench import report as bench_report
 from slipguard.collect import collect
 from slipguard.config import QUICK_COLLECT
 from slipguard.experiment import (
@@ -142,3 +144,14 @@ def test_a_store_refuses_to_resume_a_campaign_with_other_settings(tmp_path):
     ResultStore(tmp_path / "s", settings=SMALL)  # the same campaign resumes
     with pytest.raises(ValueError, match="other settings"):
         ResultStore(tmp_path / "s", settings=msgspec.structs.replace(SMALL, trials=3))
+
+
+def test_the_campaign_benchmark_times_both_ways_on_identical_rows(campaign):
+    base, stacked = bench_campaign(campaign / "models", ["box"], trials=2, workers=1, stacks=1)
+    assert base.rows == stacked.rows and len(base.rows) == 2
+    assert base.frames == stacked.frames > 100
+    assert set(stacked.cpu_s) == set(SERVICES) and all(v > 0 for v in stacked.cpu_s.values())
+    text = bench_report(base, stacked, 1, 1)
+    assert "lockstep / in-process" in text and "full campaign's trials at the lockstep" in text
+    with pytest.raises(ValueError, match="holds no model"):
+        bench_campaign(campaign / "models", ["ball"], trials=2, workers=1, stacks=1)
