@@ -119,7 +119,7 @@ class StackDriver:
             t = self.trace
             if len(t.arm) < frames or len(t.frames) < frames or len(t.commands) < frames:
                 return False
-            last = next((c for c in t.commands if c.seq == frames - 1), None)
+            last = next((c for c in t.commands if c.seq == frames - 1), None)  # the answer
             if last is None:
                 return False
             if last.mode in ("idle", "safe"):  # answered without a prediction

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -456,10 +457,11 @@ def run_lockstep(
         raise errors[0]
 
 
+@contextlib.contextmanager
 def lockstep_stack(
     registry: Path, index: int = 0, log_dir: Path | None = None, sensor_seed: int = 0
-) -> contextlib.AbstractContextManager[StackDriver]:
-    """A context manager: the four services (serving each trial's model) and a recording driver."""
+) -> Iterator[StackDriver]:
+    """The four services (serving each trial's model) and a recording driver, for a `with`."""
     import tempfile
 
     import zenoh
@@ -469,27 +471,23 @@ def lockstep_stack(
     from slipguard.driver import StackDriver
     from slipguard.launcher import Launcher, plan_stack, slipguard_stack
 
-    @contextlib.contextmanager
-    def stack():
-        config = Path(tempfile.mkdtemp(prefix="slipguard-campaign-")) / "stack.toml"
-        config.write_text(f'[predictor]\nregistry = "{registry}"\nserve = "trial"\n'
-                          f"[sensor]\nsensor_seed = {sensor_seed}\n")  # fmt: skip
-        plan = plan_stack(slipguard_stack(config, "lockstep"), prefix=f"slipguard/campaign{index}")
-        log = open((log_dir or config.parent) / f"stack{index}.log", "w")  # noqa: SIM115
-        launcher = Launcher(plan, out=log)
-        launcher.start()
-        try:
-            with zenoh.open(zenoh_config("client", [], [plan.endpoint])) as session:
-                sub = launcher.watch(session)
-                launcher.wait_ready(60.0)
-                driver = StackDriver(session, Keys(plan.prefix), record=True)
-                try:
-                    yield driver
-                finally:
-                    driver.close()
-                    sub.undeclare()
-        finally:
-            launcher.stop()
-            log.close()
-
-    return stack()
+    config = Path(tempfile.mkdtemp(prefix="slipguard-campaign-")) / "stack.toml"
+    config.write_text(f'[predictor]\nregistry = "{registry}"\nserve = "trial"\n'
+                      f"[sensor]\nsensor_seed = {sensor_seed}\n")  # fmt: skip
+    plan = plan_stack(slipguard_stack(config, "lockstep"), prefix=f"slipguard/campaign{index}")
+    log = open((log_dir or config.parent) / f"stack{index}.log", "w")  # noqa: SIM115
+    launcher = Launcher(plan, out=log)
+    launcher.start()
+    try:
+        with zenoh.open(zenoh_config("client", [], [plan.endpoint])) as session:
+            sub = launcher.watch(session)
+            launcher.wait_ready(60.0)
+            driver = StackDriver(session, Keys(plan.prefix), record=True)
+            try:
+                yield driver
+            finally:
+                driver.close()
+                sub.undeclare()
+    finally:
+        launcher.stop()
+        log.close()
