@@ -3,7 +3,10 @@
 The driver is a tool, not a service (no liveliness token). It sends the spec as a query to the
 sensor, predictor and controller (each resets for the trial and replies), then to the arm
 (which builds the scenario and starts stepping), and waits for the result. With `record`, it
-keeps every frame, prediction, command and arm state of the trial (equality tests, plots).
+keeps every frame, prediction, command and arm state of the trial in `trace`: "bus" subscribes
+to the four streams (an independent observer: equality and real-time tests), "controller"
+asks the controller for its trace once the trial ended (one query instead of four
+subscriptions: campaigns).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from slipguard.messages import (
     SlipPrediction,
     TrialResult,
     TrialSpec,
+    TrialTrace,
     VelocityCommand,
     decode,
     encode,
@@ -35,6 +39,7 @@ from slipguard.stack_config import DEFAULT_FINGER
 TRIAL_SERVICES = ("sensor", "predictor", "controller", "arm")  # reset order; the arm starts it
 QUERY_TIMEOUT_S = 20.0  # the arm builds a pybullet world before it replies
 SETTLE_S = 2.0  # at most, after the result, for the trial's last messages to arrive
+RECORD = ("bus", "controller")  # where a recording driver takes the trace from
 
 
 class TrialError(OSError):
@@ -50,14 +55,17 @@ class StackDriver:
         keys: Keys,
         finger: str = DEFAULT_FINGER,
         *,
-        record: bool = False,
+        record: str | None = None,
     ) -> None:
+        if record not in (None, *RECORD):
+            raise ValueError(f"record must be one of {', '.join(RECORD)} or None, not {record!r}")
         self.session, self.keys, self.record = session, keys, record
         self._results: queue.Queue[TrialResult] = queue.Queue()
         self._lock = threading.Lock()
         self.trace = Trace()
+        self.spec: TrialSpec | None = None  # the last trial sent, with its attempt id
         streams: list[tuple[str, type, str]] = [(keys.trial_result(), TrialResult, "result")]
-        if record:
+        if record == "bus":
             streams += [
                 (keys.frame(finger), BioTacFrame, "frames"),
                 (keys.slip(finger), SlipPrediction, "predictions"),
@@ -88,6 +96,7 @@ class StackDriver:
         """Run one trial and return how it ended (TrialError if it could not run). The spec
         goes out with a fresh attempt id (`run`): only the result echoing it ends the wait."""
         spec = msgspec.structs.replace(spec, run=secrets.randbits(63))
+        self.spec = spec
         with self._lock:
             self.trace = Trace()
         while not self._results.empty():
@@ -106,11 +115,39 @@ class StackDriver:
                 break
         if self.record:  # the last frame's messages travel other links than the result
             settle = time.monotonic() + SETTLE_S
-            while time.monotonic() < settle and not self._complete(result.frames, spec.model):
+            while True:
+                if self.record == "controller":
+                    self._take(self.fetch_trace())
+                if self._complete(result.frames, spec.model) or time.monotonic() > settle:
+                    break
                 time.sleep(0.005)
         with self._lock:
             self.trace.result = result
         return result
+
+    def fetch_trace(self) -> Trace:
+        """The controller's trace of the last trial `run` sent (checked by its run id)."""
+        spec = self.spec
+        if spec is None:
+            raise TrialError("no trial was run: no trace to fetch")
+        replies = list(self.session.get(self.keys.trace(), timeout=QUERY_TIMEOUT_S))
+        if not replies:
+            raise TrialError(f"trial {spec.trial}: the controller did not answer for its trace")
+        reply = replies[0]
+        if reply.err is not None:
+            raise TrialError(f"trial {spec.trial}: {reply.err.payload.to_string()}")
+        try:
+            msg = decode(TrialTrace, reply.ok.payload.to_bytes())
+        except MessageError as err:
+            raise TrialError(f"trial {spec.trial}: the controller's trace: {err}") from None
+        if (msg.trial, msg.run) != (spec.trial, spec.run):
+            why = f"the controller's trace is of trial {msg.trial} (run {msg.run})"
+            raise TrialError(f"trial {spec.trial}: {why}")
+        return Trace.of(msg)
+
+    def _take(self, trace: Trace) -> None:
+        with self._lock:
+            self.trace = trace
 
     def _complete(self, frames: int, model: str) -> bool:
         """Every frame's arm state, BioTac frame and command recorded, and the followed

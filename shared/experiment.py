@@ -482,7 +482,7 @@ def lockstep_stack(
         with zenoh.open(zenoh_config("client", [], [plan.endpoint])) as session:
             sub = launcher.watch(session)
             launcher.wait_ready(60.0)
-            driver = StackDriver(session, Keys(plan.prefix), record=True)
+            driver = StackDriver(session, Keys(plan.prefix), record="controller")
             try:
                 yield driver
             finally:

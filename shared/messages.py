@@ -38,13 +38,32 @@ class MessageError(ValueError):
 
 
 def _check_finite(name: str, value: Any) -> None:
-    """Reject NaN/inf anywhere in a (nested) list of numbers."""
+    """Reject NaN/inf anywhere in a (nested) list of numbers. A list of numbers (or of number
+    lists) is summed first, in C: a finite sum proves every term finite; only a non-finite
+    sum, which overflow alone can also cause, is looked at number by number."""
     if isinstance(value, float):
         if not math.isfinite(value):
             raise ValueError(f"{name} holds a non-finite number")
     elif isinstance(value, list | tuple):
+        if math.isfinite(_sum(value)):
+            return
         for v in value:
             _check_finite(name, v)
+
+
+def _sum(value: list | tuple) -> float:
+    """Sum of a list of numbers or of number lists; NaN for anything else (strings, deeper)."""
+    try:
+        total = sum(value)
+    except TypeError:
+        try:
+            total = sum(map(sum, value))
+        except TypeError:
+            return math.nan
+    try:
+        return float(total)
+    except (OverflowError, TypeError):  # an int beyond float range; not numbers after all
+        return math.nan
 
 
 class _Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -193,6 +212,20 @@ class TrialResult(_Message, frozen=True, kw_only=True):
     end: str  # "done" (the controller's §3.6 rules), "max_frames", or "aborted: <why>"
     pinned_force: Annotated[float, Meta(ge=0.0)] = 0.0  # N at the start of the hold
     run: Seq = 0  # the spec's attempt id
+
+
+class TrialTrace(_Message, frozen=True, kw_only=True):
+    """Every arm state, frame, prediction and command of one trial as the controller received
+    and sent them, answered on `<prefix>/controller/trace` (a campaign records a trial with
+    one query instead of subscribing to four streams)."""
+
+    trial: Seq
+    run: Seq = 0  # the spec's attempt id
+    frames: list[BioTacFrame] = []
+    arm: list[ArmState] = []
+    predictions: list[SlipPrediction] = []
+    commands: list[VelocityCommand] = []
+    baseline: SensorBaseline | None = None
 
 
 class ModelSwap(_Message, frozen=True, kw_only=True):

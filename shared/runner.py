@@ -22,6 +22,7 @@ from slipguard.messages import (
     SlipPrediction,
     TrialResult,
     TrialSpec,
+    TrialTrace,
     VelocityCommand,
 )
 
@@ -47,6 +48,18 @@ class Trace:
     commands: list[VelocityCommand] = field(default_factory=list)
     baseline: SensorBaseline | None = None
     result: TrialResult | None = None
+
+    def message(self, trial: int, run: int) -> TrialTrace:
+        """The wire form (without the result), for the controller's trace queryable."""
+        return TrialTrace(trial=trial, run=run, frames=self.frames, arm=self.arm,
+                          predictions=self.predictions, commands=self.commands,
+                          baseline=self.baseline)  # fmt: skip
+
+    @classmethod
+    def of(cls, msg: TrialTrace) -> Trace:
+        """A Trace from its wire form."""
+        return cls(list(msg.frames), list(msg.arm), list(msg.predictions), list(msg.commands),
+                   msg.baseline)  # fmt: skip
 
 
 def run_loop(

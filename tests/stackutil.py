@@ -57,7 +57,7 @@ def running_stack(
         with zenoh.open(conf) as session:
             sub = launcher.watch(session)
             launcher.wait_ready(60.0)
-            driver = StackDriver(session, Keys(plan.prefix), record=True)
+            driver = StackDriver(session, Keys(plan.prefix), record="bus")
             try:
                 yield RunningStack(launcher, plan, session, driver, out)
             finally:

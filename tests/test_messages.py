@@ -112,6 +112,36 @@ def test_non_finite_nested_substep_rejected():
         decode(ContactState, msgspec.msgpack.encode(bad))
 
 
+@settings(max_examples=200)
+@given(
+    st.lists(
+        st.lists(st.floats(-1.7e308, 1.7e308), min_size=3, max_size=3), min_size=22, max_size=22
+    ),  # fmt: skip
+    st.integers(0, 21),
+    st.integers(0, 2),
+    st.sampled_from([None, math.nan, math.inf, -math.inf]),
+)
+def test_finiteness_is_judged_per_number_not_by_the_sum(point, k, axis, bad):
+    """Finite numbers whose sum overflows are accepted; one non-finite number anywhere is not."""
+    if bad is not None:
+        point[k][axis] = bad
+    payload = {
+        "seq": 0,
+        "stamp_ns": 0,
+        "normal_force": [1e308] * 22,  # sums to inf: still every number is finite
+        "tangential_force": point,
+        "point": point,
+        "normal": [[0.0, 0.0, 1.0]] * 22,
+        "slip_velocity": point,
+        "motor_speed": [0.0] * 22,
+    }
+    if bad is None:
+        assert decode(ContactState, msgspec.msgpack.encode(payload)).point == point
+    else:
+        with pytest.raises(MessageError, match="non-finite"):
+            decode(ContactState, msgspec.msgpack.encode(payload))
+
+
 def test_wrong_message_type_rejected():
     cmd = VelocityCommand(seq=1, stamp_ns=2, linear=[0.0, 0.0, 0.1])
     with pytest.raises(MessageError, match="BioTacFrame"):

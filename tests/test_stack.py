@@ -62,23 +62,32 @@ def test_lockstep_stack_equals_the_in_process_trial(models, router, scenario):
     assert {"stabilize"} <= {c.mode for c in want.commands}
     with running_stack(registry, "lockstep", router=router) as stack:
         result = stack.driver.run(spec)
-        got = stack.driver.trace
+        got = stack.driver.trace  # what the four streams carried
+        kept = stack.driver.fetch_trace()  # what the controller kept (campaigns record so)
     assert same_result(result, want.result)
     assert_same_trial(got, want)
+    kept.result = result
+    assert_same_trial(kept, want)
 
 
 def test_a_retried_trial_number_is_not_answered_by_its_earlier_attempt(models):
     """A trial given up on (the driver's wait timed out) and started again under the same
     number: the arm aborts the first attempt, and that abort is not taken for the retry's
-    result."""
+    result; the first attempt's messages still in flight are not taken for the retry's (the
+    sensor's tare, the controller's join), so the retry is the in-process trial."""
     _, registry = models
     spec = plane_trial(7, "box", FOLLOWED, seed=3)
     long = replace(spec, max_frames=2000, trial_max_s=60.0, no_slip_end_s=60.0)
+    retry = replace(spec, max_frames=120)
+    want = in_process(retry, registry)
     with running_stack(registry, "lockstep") as stack:
         with pytest.raises(TrialError, match="no result"):
             stack.driver.run(long, timeout_s=0.5)  # still running when the driver gives up
-        result = stack.driver.run(replace(spec, max_frames=120))
+        result = stack.driver.run(retry)
+        kept = stack.driver.fetch_trace()  # the retry's own, not the first attempt's
     assert (result.trial, result.end, result.frames) == (7, "max_frames", 120), result
+    kept.result = result
+    assert_same_trial(kept, want)
 
 
 def new_version(dataset, name, seed):

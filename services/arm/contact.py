@@ -12,20 +12,24 @@ compliance): while the skin sticks its shear d grows with the relative motion an
 
 Frames: pybullet's `getContactPoints(bodyA=arm, linkIndexA=tip)` gives per point the normal on
 B pointing from B toward A, i.e. into the skin, and the normal force; positions on A lie on the
-skin. `reduce_patches` returns everything in the sensor frame (the tip link frame).
+skin. `reduce_patches` sums the patches in the world frame; the frame recorder turns the
+frame's 22 substeps into the sensor frame (the tip link frame) at once.
+
+Vectors here are 3-tuples of floats, not numpy arrays: this runs once per contact per
+1/2200 s substep on one or two contacts, where numpy's per-call cost (~1 us per 3-vector op)
+was most of the arm's Python time; pybullet takes and returns tuples anyway.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 from slipguard.constants import PHYSICS_DT
-from slipguard.geometry import cross
 
-DEFAULT_NORMAL = np.array([0.0, 0.0, 1.0])  # into a pad (-z) contact, reported when untouched
+Vec = tuple[float, float, float]
+ZERO: Vec = (0.0, 0.0, 0.0)
 SKIN_SHEAR_STIFFNESS_N_PER_M = 2000.0  # BioTac skin over fluid: ~2 N/mm of tangential shear
 SKIN_SHEAR_DAMPING_N_S_PER_M = 4.0  # stable explicitly for objects down to a few grams
 
@@ -33,33 +37,53 @@ SKIN_SHEAR_DAMPING_N_S_PER_M = 4.0  # stable explicitly for objects down to a fe
 _BODY_B, _POS_A, _NORMAL_B, _FN = 2, 5, 7, 9
 
 
-@dataclass
+def _dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _tangential(v: Vec, n: Vec) -> Vec:
+    """The part of v in the plane normal to the unit vector n."""
+    s = _dot(v, n)
+    return (v[0] - s * n[0], v[1] - s * n[1], v[2] - s * n[2])
+
+
+def _weighted(w: Sequence[float], vectors: Sequence[Vec]) -> Vec:
+    """sum_i w_i v_i."""
+    return (
+        sum(wi * v[0] for wi, v in zip(w, vectors, strict=True)),
+        sum(wi * v[1] for wi, v in zip(w, vectors, strict=True)),
+        sum(wi * v[2] for wi, v in zip(w, vectors, strict=True)),
+    )
+
+
+@dataclass(slots=True)
 class Kinematics:
-    """Pose and twist of a rigid body (its origin is its centre of mass), world frame."""
+    """Position (of the centre of mass) and twist of a rigid body, world frame."""
 
-    position: np.ndarray
-    rotation: np.ndarray  # 3x3, body -> world
-    velocity: np.ndarray
-    angular_velocity: np.ndarray
+    position: Vec
+    velocity: Vec
+    angular_velocity: Vec
 
-    def point_velocity(self, p: np.ndarray) -> np.ndarray:
-        """Velocity of the body's material point now at world position p."""
-        return self.velocity + cross(self.angular_velocity, p - self.position)
-
-
-STATIC = Kinematics(np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3))
+    def point_velocity(self, p: Vec) -> Vec:
+        """Velocity of the body's material point now at world position p: v + w x r."""
+        (wx, wy, wz), (vx, vy, vz) = self.angular_velocity, self.velocity
+        rx, ry, rz = p[0] - self.position[0], p[1] - self.position[1], p[2] - self.position[2]
+        return (vx + wy * rz - wz * ry, vy + wz * rx - wx * rz, vz + wx * ry - wy * rx)
 
 
-@dataclass
+STATIC = Kinematics(ZERO, ZERO, ZERO)
+
+
+@dataclass(slots=True)
 class Patch:
     """The tip's contact with one body in one substep (world frame)."""
 
     body: int
     normal_force: float  # N, sum over the body's contact points
-    point: np.ndarray  # force-weighted contact point on the skin
-    normal: np.ndarray  # unit, from the body into the skin
-    friction: np.ndarray  # force of the body on the skin, tangential (set by SkinFriction)
-    slip_velocity: np.ndarray  # skin surface relative to the body's surface (0 while stuck)
+    point: Vec  # force-weighted contact point on the skin
+    normal: Vec  # unit, from the body into the skin
+    friction: Vec = ZERO  # force of the body on the skin, tangential (set by SkinFriction)
+    slip_velocity: Vec = ZERO  # skin surface relative to the body's surface (0 while stuck)
 
 
 def patches(points: Sequence[tuple]) -> list[Patch]:
@@ -72,28 +96,15 @@ def patches(points: Sequence[tuple]) -> list[Patch]:
     for body, pts in sorted(by_body.items()):
         if len(pts) == 1:  # the common case (a capsule on a convex body): no weighting
             c = pts[0]
-            out.append(
-                Patch(
-                    body,
-                    c[_FN],
-                    np.array(c[_POS_A]),
-                    np.array(c[_NORMAL_B]),
-                    np.zeros(3),
-                    np.zeros(3),
-                )
-            )
+            out.append(Patch(body, c[_FN], tuple(c[_POS_A]), tuple(c[_NORMAL_B])))
             continue
-        fn = np.array([c[_FN] for c in pts])
-        w = fn / fn.sum()
-        normal = w @ np.array([c[_NORMAL_B] for c in pts])
-        normal /= max(float(np.linalg.norm(normal)), 1e-12)
-        point = w @ np.array([c[_POS_A] for c in pts])
-        out.append(Patch(body, float(fn.sum()), point, normal, np.zeros(3), np.zeros(3)))
+        total = sum(c[_FN] for c in pts)
+        w = [c[_FN] / total for c in pts]
+        normal = _weighted(w, [c[_NORMAL_B] for c in pts])
+        size = max(math.sqrt(_dot(normal, normal)), 1e-12)
+        normal = (normal[0] / size, normal[1] / size, normal[2] / size)
+        out.append(Patch(body, total, _weighted(w, [c[_POS_A] for c in pts]), normal))
     return out
-
-
-def _tangential(v: np.ndarray, n: np.ndarray) -> np.ndarray:
-    return v - float(v @ n) * n
 
 
 class SkinFriction:
@@ -111,7 +122,7 @@ class SkinFriction:
         dt: float = PHYSICS_DT,
     ) -> None:
         self.stiffness, self.damping, self.dt = stiffness, damping, dt
-        self._shear: dict[int, np.ndarray] = {}
+        self._shear: dict[int, Vec] = {}
 
     def reset(self) -> None:
         """Forget all shear (after a teleport)."""
@@ -125,58 +136,58 @@ class SkinFriction:
         mu: Callable[[int], float],
     ) -> None:
         """Fill `friction` and `slip_velocity` of each patch; advance the shear by one step."""
-        shear: dict[int, np.ndarray] = {}
+        k, damping, dt = self.stiffness, self.damping, self.dt
+        shear: dict[int, Vec] = {}
         for c in contacts:  # a body touched anew starts unsheared; one let go is forgotten
-            body = motion(c.body)
-            rel = _tangential(tip.point_velocity(c.point) - body.point_velocity(c.point), c.normal)
-            d = _tangential(self._shear.get(c.body, np.zeros(3)), c.normal) + rel * self.dt
-            force = -self.stiffness * d - self.damping * rel
+            a, b = tip.point_velocity(c.point), motion(c.body).point_velocity(c.point)
+            rel = _tangential((a[0] - b[0], a[1] - b[1], a[2] - b[2]), c.normal)
+            d = _tangential(self._shear.get(c.body, ZERO), c.normal)
+            d = (d[0] + rel[0] * dt, d[1] + rel[1] * dt, d[2] + rel[2] * dt)
+            force = (
+                -k * d[0] - damping * rel[0],
+                -k * d[1] - damping * rel[1],
+                -k * d[2] - damping * rel[2],
+            )
             limit = mu(c.body) * c.normal_force
-            size = float(np.sqrt(force @ force))
+            size = math.sqrt(_dot(force, force))
             if size > limit:  # gross slip: the cone caps the force, the skin slides along
-                force *= limit / size
-                d = -force / self.stiffness
+                scale = limit / size
+                force = (force[0] * scale, force[1] * scale, force[2] * scale)
+                d = (-force[0] / k, -force[1] / k, -force[2] / k)
                 c.slip_velocity = rel
             else:
-                c.slip_velocity = np.zeros(3)  # stuck: only the skin's shear changes
+                c.slip_velocity = ZERO  # stuck: only the skin's shear changes
             c.friction = force
             shear[c.body] = d
         self._shear = shear
 
 
-@dataclass
+@dataclass(slots=True)
 class SubstepContact:
-    """One substep of fingertip contact in the sensor frame (fields of ContactState)."""
+    """One substep of fingertip contact, totals over the touched bodies, in the world frame."""
 
     normal_force: float
-    tangential_force: np.ndarray
-    point: np.ndarray
-    normal: np.ndarray
-    slip_velocity: np.ndarray
+    tangential_force: Vec
+    point: Vec  # force-weighted contact point
+    normal: Vec | None  # force-weighted unit normal; None when pinched (normals cancel)
+    slip_velocity: Vec
 
 
-def reduce_patches(contacts: list[Patch], tip: Kinematics) -> SubstepContact:
-    """Totals over all touched bodies, force-weighted point/normal/slip, in the sensor frame."""
+def reduce_patches(contacts: list[Patch]) -> SubstepContact | None:
+    """Totals over all touched bodies, force-weighted point/normal/slip (None: untouched)."""
     if not contacts:
-        return SubstepContact(0.0, np.zeros(3), np.zeros(3), DEFAULT_NORMAL.copy(), np.zeros(3))
-    r_t = tip.rotation.T  # world -> sensor
+        return None
     if len(contacts) == 1:
         c = contacts[0]
-        return SubstepContact(
-            c.normal_force,
-            r_t @ c.friction,
-            r_t @ (c.point - tip.position),
-            r_t @ c.normal,
-            r_t @ c.slip_velocity,
-        )
-    fn = np.array([c.normal_force for c in contacts])
-    w = fn / fn.sum()
-    normal = w @ np.array([c.normal for c in contacts])
-    size = float(np.linalg.norm(normal))
+        return SubstepContact(c.normal_force, c.friction, c.point, c.normal, c.slip_velocity)
+    total = sum(c.normal_force for c in contacts)
+    w = [c.normal_force / total for c in contacts]
+    normal = _weighted(w, [c.normal for c in contacts])
+    size = math.sqrt(_dot(normal, normal))
     return SubstepContact(
-        normal_force=float(fn.sum()),
-        tangential_force=r_t @ np.sum([c.friction for c in contacts], axis=0),
-        point=r_t @ (w @ np.array([c.point for c in contacts]) - tip.position),
-        normal=r_t @ normal / size if size > 1e-9 else DEFAULT_NORMAL.copy(),  # pinched
-        slip_velocity=r_t @ (w @ np.array([c.slip_velocity for c in contacts])),
+        normal_force=total,
+        tangential_force=_weighted([1.0] * len(contacts), [c.friction for c in contacts]),
+        point=_weighted(w, [c.point for c in contacts]),
+        normal=(normal[0] / size, normal[1] / size, normal[2] / size) if size > 1e-9 else None,
+        slip_velocity=_weighted(w, [c.slip_velocity for c in contacts]),
     )

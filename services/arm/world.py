@@ -36,6 +36,10 @@ TIP_DAMPING = 5e-4 * TIP_STIFFNESS_N_PER_M  # N s/m: ~0.5 ms contact time consta
 SETTLE_STEPS = 110  # physics steps (50 ms) of one settling pass
 PIN_PASSES = 3  # depth corrections toward the requested pinning force
 _JOINTS = list(range(N_JOINTS))
+_AT_REST = [0.0] * N_JOINTS
+_MOTOR_FORCES = [MOTOR_FORCE_NM] * N_JOINTS
+_POSITION_GAINS = [MOTOR_POSITION_GAIN] * N_JOINTS
+_VELOCITY_GAINS = [1.0] * N_JOINTS
 
 
 class WorldError(ValueError):
@@ -243,7 +247,7 @@ class World:
         for j in _JOINTS:
             p.resetJointState(self.arm_id, j, float(q[j]), 0.0, physicsClientId=c)
         self._q_target, self._target_pos, self._target_quat = q, pos, quat
-        self._hold(q)
+        self._hold(q.tolist())
         self._skin.reset()
         self._touched = []
 
@@ -327,12 +331,15 @@ class World:
         self._target_quat = quat / np.linalg.norm(quat)
         q0 = self._q_target
         q1 = self._ik.solve(self._target_pos, self._target_quat, q0)
-        qd = (q1 - q0) / FRAME_DT
+        qd = ((q1 - q0) / FRAME_DT).tolist()
+        ramp = np.arange(1, SUBSTEPS + 1) / SUBSTEPS  # joint targets interpolated over the frame
+        targets = (q0 + np.outer(ramp, q1 - q0)).tolist()
         rec = FrameRecorder(SUBSTEPS)
         for k in range(SUBSTEPS):
-            self._hold(q0 + (k + 1) / SUBSTEPS * (q1 - q0), qd)
+            self._hold(targets[k], qd)
             tip, joints = self._substep()
-            rec.add(k, reduce_patches(self._touched, tip), self._touched, joints[1])
+            rec.add(k, reduce_patches(self._touched), self._touched, tip.position,
+                    self._tip_rotation, joints[1])  # fmt: skip
         self._q_target = q1
         obj = self.object_pose()[0]
         arm = arm_state(seq, joints[0], tip.position, self._tip_quat, tip.velocity, obj)
@@ -343,49 +350,39 @@ class World:
         c = self._live()
         if not gravity:
             p.setGravity(0.0, 0.0, 0.0, physicsClientId=c)
-        self._hold(self._q_target)
+        self._hold(self._q_target.tolist())
         for _ in range(n_steps):
             self._substep()
         p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
 
-    def _hold(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+    def _hold(self, q: list[float], qd: list[float] | None = None) -> None:
         """Drive the joints to `q` (velocity feed-forward `qd`) from the next step on."""
         p.setJointMotorControlArray(
             self.arm_id,
             _JOINTS,
             p.POSITION_CONTROL,
-            targetPositions=q.tolist(),
-            targetVelocities=[0.0] * N_JOINTS if qd is None else qd.tolist(),
-            forces=[MOTOR_FORCE_NM] * N_JOINTS,
-            positionGains=[MOTOR_POSITION_GAIN] * N_JOINTS,
-            velocityGains=[1.0] * N_JOINTS,
+            targetPositions=q,
+            targetVelocities=_AT_REST if qd is None else qd,
+            forces=_MOTOR_FORCES,
+            positionGains=_POSITION_GAINS,
+            velocityGains=_VELOCITY_GAINS,
             physicsClientId=self._client,
         )
 
     # --- one physics step and its read-back --------------------------------------------
-    def _substep(self) -> tuple[Kinematics, tuple[np.ndarray, np.ndarray]]:
-        """Apply the pending skin friction, step once, read the tip, contacts and joints."""
+    def _substep(self) -> tuple[Kinematics, tuple[tuple[float, ...], tuple[float, ...]]]:
+        """Apply the pending skin friction, step once, read the tip, contacts and joints
+        (joint angles and velocities)."""
         c = self._client
         for hook in self._hooks:
             hook()
         for patch in self._touched:
-            p.applyExternalForce(
-                self.arm_id,
-                TIP_LINK,
-                patch.friction.tolist(),
-                patch.point.tolist(),
-                p.WORLD_FRAME,
-                physicsClientId=c,
-            )
+            f = patch.friction
+            p.applyExternalForce(self.arm_id, TIP_LINK, f, patch.point, p.WORLD_FRAME,
+                                 physicsClientId=c)  # fmt: skip
             if self._is_free(patch.body):
-                p.applyExternalForce(
-                    patch.body,
-                    -1,
-                    (-patch.friction).tolist(),
-                    patch.point.tolist(),
-                    p.WORLD_FRAME,
-                    physicsClientId=c,
-                )
+                p.applyExternalForce(patch.body, -1, (-f[0], -f[1], -f[2]), patch.point,
+                                     p.WORLD_FRAME, physicsClientId=c)  # fmt: skip
         p.stepSimulation(physicsClientId=c)
         s = p.getLinkState(
             self.arm_id,
@@ -394,22 +391,20 @@ class World:
             computeForwardKinematics=1,
             physicsClientId=c,
         )
-        rot = np.array(p.getMatrixFromQuaternion(s[5], physicsClientId=c)).reshape(3, 3)
-        tip = Kinematics(np.array(s[4]), rot, np.array(s[6]), np.array(s[7]))
-        self._tip_quat = np.array(s[5])
+        tip = Kinematics(s[4], s[6], s[7])
+        self._tip_quat = s[5]
+        self._tip_rotation = p.getMatrixFromQuaternion(s[5], physicsClientId=c)
         points = p.getContactPoints(bodyA=self.arm_id, linkIndexA=TIP_LINK, physicsClientId=c)
         self._touched = patches(points)
         self._skin.update(self._touched, tip, self._body_motion, self._mu.__getitem__)
         states = p.getJointStates(self.arm_id, _JOINTS, physicsClientId=c)
-        joints = np.array([st[0] for st in states]), np.array([st[1] for st in states])
-        return tip, joints
+        return tip, (tuple(st[0] for st in states), tuple(st[1] for st in states))
 
     def _body_motion(self, body: int) -> Kinematics:
-        """Pose and twist of a touched body (static bodies: the world frame, at rest)."""
+        """Position and twist of a touched body (static bodies: at rest)."""
         if not self._is_free(body):
             return STATIC
         c = self._client
-        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=c)
         v, omega = p.getBaseVelocity(body, physicsClientId=c)
-        rot = np.array(p.getMatrixFromQuaternion(orn, physicsClientId=c)).reshape(3, 3)
-        return Kinematics(np.array(pos), rot, np.array(v), np.array(omega))
+        return Kinematics(pos, v, omega)

@@ -7,7 +7,8 @@ prediction; a baseline right after the frame it followed) and publishes Velocity
 an idle command at once (the predictor cannot answer it either). The watchdog: no prediction
 for `stale_ms` (real time; `lockstep_stale_ms` in lockstep, where physics waits) or the
 predictor's liveliness token gone puts it in the stated safe mode ("safe" commands: hold still)
-and every frame is answered at once until predictions return.
+and every frame is answered at once until predictions return. It keeps the trial's trace
+(everything it received and sent) and answers it on `<prefix>/controller/trace`.
 """
 
 from __future__ import annotations
@@ -26,9 +27,11 @@ from slipguard.messages import (
     SlipPrediction,
     TrialResult,
     TrialSpec,
+    TrialTrace,
     VelocityCommand,
     decode,
 )
+from slipguard.runner import Trace
 from slipguard.service import add_service_parser, run_service, service_main, stack_config
 from slipguard.stack_config import StackConfig, inbox_capacity
 from slipguard.trials import controller_core
@@ -50,6 +53,7 @@ class Join:
     arm: dict[int, ArmState] = field(default_factory=dict)
     frames: dict[int, _Frame] = field(default_factory=dict)
     preds: dict[int, SlipPrediction] = field(default_factory=dict)
+    started: set[str] = field(default_factory=set)  # streams whose frame 0 has arrived
     baselines_seen: int = 0
     last_frame: int = -1
     next_seq: int = 0  # the lowest frame not answered yet
@@ -68,6 +72,7 @@ class ControllerService:
         self.ctl: Stabilizer | None = None
         self.spec: TrialSpec | None = None
         self.join = Join()
+        self.trace = Trace()  # of the trial `spec`: what arrived and what was sent
         self.predictor_alive = True  # until the liveliness watch says otherwise
         self.last_prediction_ns = 0
         cap = inbox_capacity(config.clock)
@@ -79,6 +84,7 @@ class ControllerService:
         shell.subscribe_ordered(keys.sensor(finger), sensor, capacity=cap)
         shell.subscribe(keys.slip(finger), SlipPrediction, self.on_prediction, capacity=cap)
         shell.queryable(keys.trial("controller"), self.on_trial)
+        shell.queryable(keys.trace(), self.on_trace)
         shell.subscribe(keys.trial_result(), TrialResult, self.on_result)
         shell.watch_liveliness(c.predictor, self.on_predictor_alive)
         shell.every(c.tick_ms / 1e3, self.on_tick, name="controller/watchdog")
@@ -95,8 +101,19 @@ class ControllerService:
         )
         self.ctl.on_predictor_alive(self.predictor_alive)
         self.spec, self.join, self.last_prediction_ns = spec, Join(), 0
+        self.trace = Trace()
         self.shell.state.update(trial=str(spec.trial), mode=self.ctl.mode, model=spec.model)
         return spec
+
+    def on_trace(self, _req: QueryRequest) -> TrialTrace:
+        if self.spec is None:
+            raise ValueError("no trial has started: no trace yet")
+        return self.trace.message(self.spec.trial, self.spec.run)
+
+    def _keep(self, field: str, msg: ArmState | BioTacFrame | SlipPrediction) -> None:
+        """Add a message of the trial to its trace (none beyond its last possible frame)."""
+        if self.spec is not None and msg.seq < self.spec.max_frames:
+            getattr(self.trace, field).append(msg)
 
     def on_result(self, result: TrialResult) -> None:
         """The arm ended the trial (max_frames, abort): stop following it (no watchdog)."""
@@ -108,12 +125,29 @@ class ControllerService:
             self.shell.state["mode"] = "-"
 
     # --- inputs -------------------------------------------------------------------------------
+    def _current(self, stream: str, key: str, seq: int) -> bool:
+        """Is this arm state or frame of the running trial? Its stream starts at frame 0 and
+        comes in order, so what precedes frame 0 is a previous attempt's (counted late)."""
+        started = self.join.started
+        if stream not in started and seq != 0:
+            self.shell.count_late(key)
+            return False
+        started.add(stream)
+        return True
+
     def on_arm(self, state: ArmState) -> None:
+        if self.spec is None or not self._current("arm", self.shell.keys.arm_state(), state.seq):
+            return
+        self._keep("arm", state)
         if self.ctl is not None and state.seq >= self.join.next_seq:
             self.join.arm[state.seq] = state
             self.advance()
 
     def on_frame(self, frame: BioTacFrame) -> None:
+        key = self.shell.keys.frame(self.config.finger)
+        if self.spec is None or not self._current("frames", key, frame.seq):
+            return
+        self._keep("frames", frame)
         if self.ctl is not None:
             j = self.join
             if frame.seq < j.next_seq:
@@ -125,6 +159,8 @@ class ControllerService:
             self.advance()
 
     def on_baseline(self, baseline: SensorBaseline) -> None:
+        if self.spec is not None:
+            self.trace.baseline = baseline
         if self.ctl is None:
             return
         j = self.join
@@ -137,6 +173,7 @@ class ControllerService:
         self.advance()
 
     def on_prediction(self, pred: SlipPrediction) -> None:
+        self._keep("predictions", pred)
         if self.ctl is None or pred.model != self.ctl.config.model:
             return
         self.last_prediction_ns = time.monotonic_ns()
@@ -216,6 +253,7 @@ class ControllerService:
 
     def publish(self, cmd: VelocityCommand) -> None:
         self.shell.publish(self.key_cmd, cmd)
+        self.trace.commands.append(cmd)
         self.shell.state["mode"] = cmd.mode
 
     # --- watchdog -----------------------------------------------------------------------------

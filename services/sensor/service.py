@@ -38,6 +38,7 @@ class SensorService:
         self.key_frame, self.key_baseline = keys.frame(finger), keys.baseline(finger)
         self.baseline: SensorBaseline | None = None
         self.core = None
+        self.started = False  # has the trial's frame 0 arrived (contacts before it are stale)
         self.probe = None  # replay: a publisher that tells when a frame subscriber appears
         shell.queryable(self.key_baseline, self.on_baseline_query)
         if self.config.source == "sim":
@@ -57,13 +58,17 @@ class SensorService:
         spec = decode(TrialSpec, req.payload)
         c = self.config
         self.core = sensor_core(spec, c.sensor_seed, rest_frames=c.rest_frames)
-        self.baseline = None
+        self.baseline, self.started = None, False
         self.shell.state["trial"] = str(spec.trial)
         return spec
 
     def on_contact(self, contact: ContactState) -> None:
         if self.core is None:
             return  # no trial yet: contact without a sensor to feel it
+        if not self.started and contact.seq != 0:  # a previous attempt's, still in flight
+            self.shell.count_late(self.shell.keys.arm_contact())
+            return
+        self.started = True
         for msg in self.core.on_contact(contact):
             if isinstance(msg, SensorBaseline):
                 self.publish_baseline(msg)

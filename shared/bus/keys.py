@@ -98,6 +98,10 @@ class Keys:
         """A service's trial queryable: a TrialSpec in, the service reset for it."""
         return self._k(check_chunk("service", service), "trial")
 
+    def trace(self) -> str:
+        """Queryable: the controller's TrialTrace of the running (or last) trial."""
+        return self._k("controller", "trace")
+
     def trial_result(self) -> str:
         """How each trial ended, from the arm (TrialResult)."""
         return self._k("arm", "result")

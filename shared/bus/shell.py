@@ -316,7 +316,9 @@ class ServiceShell:
         self.counters.add(key, "dropped")
 
     def _listen(self, key_expr: str, lane: _Lane) -> None:
-        """One zenoh subscriber whose callback (a zenoh thread) only copies into `lane`."""
+        """One zenoh subscriber whose callback only copies into `lane`. It runs on zenoh's
+        network thread itself (indirect=False): zenoh-python's default hands every sample to a
+        Python helper thread first, one more thread wake-up per message."""
         push = self._inbox.push
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -325,7 +327,8 @@ class ServiceShell:
                     lane, (time.perf_counter_ns(), str(sample.key_expr), sample.payload.to_bytes())
                 )
 
-        self._entities.append(self.session.declare_subscriber(key_expr, on_sample))
+        handler = zenoh.handlers.Callback(on_sample, indirect=False)
+        self._entities.append(self.session.declare_subscriber(key_expr, handler))
 
     def _deliver(
         self,
