@@ -81,6 +81,10 @@ def test_a_retried_trial_number_is_not_answered_by_its_earlier_attempt(models):
     retry = replace(spec, max_frames=120)
     want = in_process(retry, registry)
     with running_stack(registry, "lockstep") as stack:
+        with pytest.raises(TrialError, match="no trial was run"):
+            stack.driver.fetch_trace()
+        (reply,) = stack.session.get(stack.keys.trace(), timeout=5.0)
+        assert "no trial has started" in reply.err.payload.to_string()
         with pytest.raises(TrialError, match="no result"):
             stack.driver.run(long, timeout_s=0.5)  # still running when the driver gives up
         result = stack.driver.run(retry)
