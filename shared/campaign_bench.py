@@ -27,7 +27,7 @@ from slipguard.experiment import (
     run_lockstep,
 )
 
-FULL_CAMPAIGN_FRAMES = 1_359_490  # frames of the committed 1,750-trial campaign (docs/report)
+FULL_CAMPAIGN_FRAMES = 1_358_910  # frames of the committed 1,750-trial campaign (docs/report)
 SERVICES = ("arm", "sensor", "predictor", "controller")
 
 
