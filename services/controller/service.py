@@ -53,7 +53,7 @@ class Join:
     arm: dict[int, ArmState] = field(default_factory=dict)
     frames: dict[int, _Frame] = field(default_factory=dict)
     preds: dict[int, SlipPrediction] = field(default_factory=dict)
-    started: set[str] = field(default_factory=set)  # streams whose frame 0 has arrived
+    started: set[str] = field(default_factory=set)  # stream keys whose frame 0 arrived
     baselines_seen: int = 0
     last_frame: int = -1
     next_seq: int = 0  # the lowest frame not answered yet
@@ -69,6 +69,7 @@ class ControllerService:
         self.stale_ms = c.stale_ms if self.realtime else c.lockstep_stale_ms
         keys, finger = shell.keys, c.finger
         self.key_cmd = keys.cmd(finger)
+        self.key_arm, self.key_frame = keys.arm_state(), keys.frame(finger)
         self.ctl: Stabilizer | None = None
         self.spec: TrialSpec | None = None
         self.join = Join()
@@ -125,18 +126,18 @@ class ControllerService:
             self.shell.state["mode"] = "-"
 
     # --- inputs -------------------------------------------------------------------------------
-    def _current(self, stream: str, key: str, seq: int) -> bool:
-        """Is this arm state or frame of the running trial? Its stream starts at frame 0 and
-        comes in order, so what precedes frame 0 is a previous attempt's (counted late)."""
+    def _current(self, key: str, seq: int) -> bool:
+        """Is this arm state or frame (stream `key`) of the running trial? Its stream starts at
+        frame 0 and comes in order, so what precedes frame 0 is a previous attempt's (late)."""
         started = self.join.started
-        if stream not in started and seq != 0:
+        if key not in started and seq != 0:
             self.shell.count_late(key)
             return False
-        started.add(stream)
+        started.add(key)
         return True
 
     def on_arm(self, state: ArmState) -> None:
-        if self.spec is None or not self._current("arm", self.shell.keys.arm_state(), state.seq):
+        if self.spec is None or not self._current(self.key_arm, state.seq):
             return
         self._keep("arm", state)
         if self.ctl is not None and state.seq >= self.join.next_seq:
@@ -144,8 +145,7 @@ class ControllerService:
             self.advance()
 
     def on_frame(self, frame: BioTacFrame) -> None:
-        key = self.shell.keys.frame(self.config.finger)
-        if self.spec is None or not self._current("frames", key, frame.seq):
+        if self.spec is None or not self._current(self.key_frame, frame.seq):
             return
         self._keep("frames", frame)
         if self.ctl is not None:
