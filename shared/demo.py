@@ -13,13 +13,12 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-import zenoh
 from tqdm import tqdm
 
-from slipguard.bus.config import zenoh_config
+from slipguard.bringup import stack_up
 from slipguard.bus.keys import Keys, prefix_for
 from slipguard.driver import StackDriver
-from slipguard.launcher import Launcher, plan_stack, slipguard_stack
+from slipguard.launcher import plan_stack, slipguard_stack
 from slipguard.messages import TrialResult
 from slipguard.trials import plane_trial
 
@@ -70,24 +69,16 @@ def run_demo(args: argparse.Namespace) -> int:
         prefix=prefix_for("demo"),
         router=args.router,
     )
-    launcher = Launcher(plan, out=open(args.out / "stack.log", "w"))  # noqa: SIM115
-    launcher.start()
     results: list[TrialResult] = []
-    try:
-        with zenoh.open(zenoh_config("client", [], [plan.endpoint])) as session:
-            sub = launcher.watch(session)
-            launcher.wait_ready(60.0)
-            print(f"demo: stack up ({len(plan.nodes)} processes), endpoint {plan.endpoint}")
-            driver = StackDriver(session, Keys(plan.prefix))
-            jobs = [(m, o, k) for m in (PREDICTOR, DETECTOR) for o in objects
-                    for k in range(args.trials)]  # fmt: skip
-            for i, (model, obj, k) in enumerate(tqdm(jobs, desc="trials", unit="trial")):
-                results.append(driver.run(plane_trial(i, obj, model, seed=args.seed + k)))
-            driver.close()
-            sub.undeclare()
-    finally:
-        codes = launcher.stop()
-        launcher.out.close()
+    with open(args.out / "stack.log", "w") as log, stack_up(plan, out=log) as (launcher, session):
+        print(f"demo: stack up ({len(plan.nodes)} processes), endpoint {plan.endpoint}")
+        driver = StackDriver(session, Keys(plan.prefix))
+        jobs = [(m, o, k) for m in (PREDICTOR, DETECTOR) for o in objects
+                for k in range(args.trials)]  # fmt: skip
+        for i, (model, obj, k) in enumerate(tqdm(jobs, desc="trials", unit="trial")):
+            results.append(driver.run(plane_trial(i, obj, model, seed=args.seed + k)))
+        driver.close()
+    codes = launcher.codes
     print()
     print(success_table(results))
     ends = defaultdict(int)

@@ -464,30 +464,21 @@ def lockstep_stack(
     """The four services (serving each trial's model) and a recording driver, for a `with`."""
     import tempfile
 
-    import zenoh
-
-    from slipguard.bus.config import zenoh_config
+    from slipguard.bringup import stack_up
     from slipguard.bus.keys import Keys
     from slipguard.driver import StackDriver
-    from slipguard.launcher import Launcher, plan_stack, slipguard_stack
+    from slipguard.launcher import plan_stack, slipguard_stack
 
     config = Path(tempfile.mkdtemp(prefix="slipguard-campaign-")) / "stack.toml"
     config.write_text(f'[predictor]\nregistry = "{registry}"\nserve = "trial"\n'
                       f"[sensor]\nsensor_seed = {sensor_seed}\n")  # fmt: skip
     plan = plan_stack(slipguard_stack(config, "lockstep"), prefix=f"slipguard/campaign{index}")
-    log = open((log_dir or config.parent) / f"stack{index}.log", "w")  # noqa: SIM115
-    launcher = Launcher(plan, out=log)
-    launcher.start()
-    try:
-        with zenoh.open(zenoh_config("client", [], [plan.endpoint])) as session:
-            sub = launcher.watch(session)
-            launcher.wait_ready(60.0)
-            driver = StackDriver(session, Keys(plan.prefix), record="controller")
-            try:
-                yield driver
-            finally:
-                driver.close()
-                sub.undeclare()
-    finally:
-        launcher.stop()
-        log.close()
+    with (
+        open((log_dir or config.parent) / f"stack{index}.log", "w") as log,
+        stack_up(plan, out=log) as (_, session),
+    ):
+        driver = StackDriver(session, Keys(plan.prefix), record="controller")
+        try:
+            yield driver
+        finally:
+            driver.close()

@@ -12,8 +12,9 @@ or read from a TOML file. Two topologies, both on explicit endpoints with multic
 - `--router`: one zenoh router process (a Python session in router mode) and every service a
   client of it, the topology of deploy/compose and of a multi-machine lab.
 
-The launcher waits until every liveliness token `<prefix>/alive/<name>` is seen (or names the
-missing one), relays each child's output prefixed by its name, and on SIGINT/SIGTERM sends
+The launcher waits until every liveliness token `<prefix>/alive/<name>` is seen (as long as
+every process lives, naming the missing ones every 10 s; a busy machine may take 20 s to import
+a service), relays each child's output prefixed by its name, and on SIGINT/SIGTERM sends
 SIGINT to the children (router last), then SIGTERM and SIGKILL after a grace period.
 """
 
@@ -43,6 +44,8 @@ from slipguard.bus.keys import Keys, check_chunk, prefix_for
 ROUTER_NAME = "router"
 TAIL_LINES = 20  # output lines kept per child for error messages
 KILL_WAIT_S = 2.0  # after SIGTERM, before SIGKILL
+WAIT_REPORT_S = 10.0  # while waiting for readiness, a line this often naming who is missing
+CLIENT_CONNECT_TIMEOUT_MS = -1  # router plans: a service waits for its router without a limit
 
 
 class StackError(ValueError):
@@ -174,8 +177,10 @@ def plan_stack(
     if router:
         hub = ServiceSpec(name=ROUTER_NAME, args=["-m", "slipguard.bus.router"])
         nodes = [Node(hub, bus(ROUTER_NAME, mode="router", listen=(listen[0],)))]
-        for s in stack.service:
-            nodes.append(Node(s, bus(s.name, mode="client", listen=(), connect=(dials[0],))))
+        for s in stack.service:  # the router may still be starting: clients wait for it
+            client = bus(s.name, mode="client", listen=(), connect=(dials[0],),
+                         connect_timeout_ms=CLIENT_CONNECT_TIMEOUT_MS)  # fmt: skip
+            nodes.append(Node(s, client))
         return Plan(nodes, dials[0], prefix, router=True)
     nodes = [
         Node(s, bus(s.name, listen=(listen[i],), connect=tuple(dials[:i])))
@@ -207,6 +212,7 @@ class Launcher:
         self._events: queue.Queue[tuple[str, bool]] = queue.Queue()
         self.stop_requested = False  # plain flag, set from the signal handler
         self.started = time.monotonic()
+        self.codes: dict[str, int] = {}  # exit code of each process, once stopped
 
     def say(self, text: str) -> None:
         """One line of the launcher's own output."""
@@ -267,11 +273,14 @@ class Launcher:
         key = Keys(self.plan.prefix).alive()
         return session.liveliness().declare_subscriber(key, self._on_alive, history=True)
 
-    def wait_ready(self, timeout_s: float) -> bool:
-        """Block until every token is seen (True), a stop is asked (False), or raise LaunchError."""
+    def wait_ready(self, timeout_s: float | None = None) -> bool:
+        """Block until every token is seen (True) or a stop is asked (False); LaunchError if a
+        process exits first or `timeout_s` passes (None: no limit while every process lives;
+        a line every WAIT_REPORT_S names the services still missing)."""
         expected = {n.spec.name for n in self.plan.nodes}
         seen: set[str] = set()
         start = self.started
+        report = start + WAIT_REPORT_S
         while seen != expected:
             if self.stop_requested:
                 return False
@@ -279,12 +288,16 @@ class Launcher:
                 name, rc = exited
                 last = self.tails[name][-1] if self.tails[name] else "no output"
                 raise LaunchError(f"{name} exited with code {rc} before it was ready: {last}")
-            if time.monotonic() - start > timeout_s:
-                missing = ", ".join(sorted(expected - seen))
+            now = time.monotonic()
+            missing = ", ".join(sorted(expected - seen))
+            if timeout_s is not None and now - start > timeout_s:
                 raise LaunchError(
                     f"not ready after {timeout_s:g} s: no liveliness token from {missing} "
                     f"(expected under {self.plan.prefix}/alive/)"
                 )
+            if now > report:
+                self.say(f"waiting for {missing} ({now - start:.0f} s; still starting)")
+                report = now + WAIT_REPORT_S
             try:
                 name, alive = self._events.get(timeout=0.1)
             except queue.Empty:
@@ -317,7 +330,8 @@ class Launcher:
             self._stop_group([self.procs[n] for n in group if n in self.procs])
         for t in self._readers:
             t.join(timeout=1.0)
-        return {n: p.returncode for n, p in self.procs.items()}
+        self.codes = {n: p.returncode for n, p in self.procs.items()}
+        return self.codes
 
     def _stop_group(self, procs: list[subprocess.Popen]) -> None:
         for sig, wait_s in ((signal.SIGINT, self.grace_s), (signal.SIGTERM, KILL_WAIT_S)):
@@ -334,7 +348,7 @@ class Launcher:
                 p.wait()
 
 
-def run_stack(launcher: Launcher, timeout_s: float) -> int:
+def run_stack(launcher: Launcher, timeout_s: float | None = None) -> int:
     """Start, wait until ready, supervise, stop; exit code 0 when every child stopped cleanly."""
     plan = launcher.plan
 
@@ -397,7 +411,11 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--prefix", help="key prefix (default slipguard/<rig>)")
     p.add_argument("--host", default=LOOPBACK, help="address to listen on (default 127.0.0.1)")
     p.add_argument("--base-port", type=int, help="first port to use (default: free ports)")
-    p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the tokens")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        help="seconds to wait for the tokens (default: as long as every service process lives)",
+    )
     p.add_argument("--grace", type=float, default=5.0, help="seconds from SIGINT to SIGTERM")
     p.add_argument("--dry-run", action="store_true", help="print the command lines and exit")
     p.set_defaults(run=_run_up)

@@ -11,13 +11,14 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from slipguard.bus.config import zenoh_config
+from slipguard.bringup import stack_up
 from slipguard.bus.keys import Keys
 from slipguard.demo import DETECTOR, PREDICTOR, prepare
 from slipguard.driver import StackDriver
 from slipguard.launcher import Launcher, Plan, plan_stack, slipguard_stack
 
 FOLLOWED = PREDICTOR  # the demo's models (QUICK_TRAIN): prediction 100 ms ahead
+READY_S = 600.0  # a safety net for a hung service, far beyond any busy machine's start-up
 __all__ = ["DETECTOR", "FOLLOWED", "make_registry", "running_stack"]
 
 
@@ -50,22 +51,14 @@ def running_stack(
     stack = slipguard_stack(config, clock, registry)
     plan = plan_stack(stack, prefix="slipguard/test", router=router)
     out = io.StringIO()
-    launcher = Launcher(plan, out=out, grace_s=5.0)
-    launcher.start()
-    try:
-        conf = zenoh_config("client", [], [plan.endpoint])
-        with zenoh.open(conf) as session:
-            sub = launcher.watch(session)
-            launcher.wait_ready(60.0)
-            driver = StackDriver(session, Keys(plan.prefix), record="bus")
-            try:
-                yield RunningStack(launcher, plan, session, driver, out)
-            finally:
-                driver.close()
-                sub.undeclare()
-    finally:
-        codes = launcher.stop()
-        assert all(rc == 0 for rc in codes.values()), (codes, out.getvalue()[-3000:])
+    with stack_up(plan, out=out, ready_s=READY_S) as (launcher, session):
+        driver = StackDriver(session, Keys(plan.prefix), record="bus")
+        try:
+            yield RunningStack(launcher, plan, session, driver, out)
+        finally:
+            driver.close()
+    codes = launcher.codes
+    assert all(rc == 0 for rc in codes.values()), (codes, out.getvalue()[-3000:])
 
 
 def without_latency(preds: list) -> dict:

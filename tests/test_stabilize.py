@@ -107,6 +107,7 @@ def test_never_presses_past_the_pressure_limit():
 def test_watchdog_safe_mode_on_stale_predictions_and_lost_predictor():
     ctl = make()
     run(ctl, [True, True])
+    ctl.expect_prediction(now_ns=12_000_000)  # frame 2 waits for its prediction
     assert ctl.on_tick(now_ns=10_000_000 + 30_000_000) is None  # 30 ms: still fresh
     safe = ctl.on_tick(now_ns=10_000_000 + 45_000_000)
     assert safe.mode == "safe" and safe.linear == [0.0, 0.0, 0.0]
@@ -117,6 +118,21 @@ def test_watchdog_safe_mode_on_stale_predictions_and_lost_predictor():
     assert ctl.on_prediction(pred(8, True), 80_000_000).mode == "safe"  # still lost
     ctl.on_predictor_alive(True)
     assert ctl.on_prediction(pred(9, True), 90_000_000).mode == "stabilize"
+
+
+def test_watchdog_stays_quiet_while_no_frame_waits_for_a_prediction():
+    """The end of a trial: the last frame answered, no prediction is due, none is stale."""
+    ctl = make()
+    run(ctl, [True, True])
+    assert ctl.on_tick(now_ns=10_000_000 + 500_000_000) is None  # nothing awaited
+    ctl.expect_prediction(now_ns=600_000_000)  # a predictor that never answers is stale
+    assert ctl.on_tick(now_ns=600_000_000 + 30_000_000) is None
+    assert ctl.on_tick(now_ns=600_000_000 + 45_000_000).mode == "safe"
+    ctl = make()
+    run(ctl, [True, True])
+    ctl.expect_prediction(now_ns=12_000_000)
+    ctl.nothing_awaited()  # answered after all (e.g. the trial's frames ended)
+    assert ctl.on_tick(now_ns=10_000_000 + 500_000_000) is None
 
 
 def test_other_models_are_ignored_and_bad_config_rejected():

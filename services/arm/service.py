@@ -5,9 +5,11 @@ reset for it). Then, per frame k, the arm publishes ArmState(k) and the simulate
 ContactState(k) and steps to k+1 under the command for frame k:
 - lockstep: once VelocityCommand(k) has arrived, as fast as the loop allows (deterministic);
 - realtime: frame k at t0 + k * 10 ms of wall clock, with the newest command (a command older
-  than `hold_frames` frames is replaced by zero velocity; late commands are counted). After a
-  stall it steps the missed frames back to back (counted late on `arm/frames`), so the rate
-  holds at 100 Hz on average; a stall of more than 10 frames drops the rest (counted).
+  than `hold_frames` frames is replaced by zero velocity; late commands are counted). Only the
+  newest command is kept: one that a newer command replaced before the loop took it is counted
+  `superseded`, so a busy arm never works through a backlog of old commands. After a stall it
+  steps the missed frames back to back (counted late on `arm/frames`), so the rate holds at
+  100 Hz on average; a stall of more than 10 frames drops the rest (counted).
 It publishes a TrialResult (dropped or not) on `<prefix>/arm/result` when the controller's
 command says "done", at `max_frames`, or when it aborts (no command within the timeout).
 """
@@ -57,7 +59,10 @@ class ArmService:
         self.waiting_since = 0.0
         self.t0 = 0.0
         self.latency_ns: list[int] = []  # real time, this trial: frame stamp -> command received
-        shell.subscribe(self.key_cmd, VelocityCommand, self.on_command, capacity=None)
+        # lockstep: every command steps a frame; real time: only the newest command matters
+        shell.subscribe(
+            self.key_cmd, VelocityCommand, self.on_command, capacity=None, latest=self.realtime
+        )
         shell.queryable(keys.trial("arm"), self.on_trial)
         self.clock = shell.every(FRAME_DT if self.realtime else 0.25, self.on_tick, "arm/tick")
         shell.state.update(trial="-", frame="-")
@@ -90,9 +95,9 @@ class ArmService:
             p50, p99 = np.percentile(self.latency_ms(), [50, 99])
             self.shell.state.update(e2e_p50_ms=f"{p50:.3f}", e2e_p99_ms=f"{p99:.3f}",
                                     e2e_n=str(len(self.latency_ns)))  # fmt: skip
-        core.close()
         self.core = None
-        self.shell.publish(self.key_result, result)
+        self.shell.publish(self.key_result, result)  # first: the others stop following at once
+        core.close()
         self.shell.state.update(last_result=f"trial {spec.trial} {end}, dropped {result.dropped}")
         log.info("trial %d ended (%s) after %d frames: dropped %s",
                  spec.trial, end, result.frames, result.dropped)  # fmt: skip

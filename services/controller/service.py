@@ -5,9 +5,12 @@ model for k, feeds them to the Stabilizer in the in-process runner's order (arm,
 prediction; a baseline right after the frame it followed) and publishes VelocityCommand(k) on
 `<prefix>/controller/<finger>/cmd`. A frame that reached the controller before any baseline gets
 an idle command at once (the predictor cannot answer it either). The watchdog: no prediction
-for `stale_ms` (real time; `lockstep_stale_ms` in lockstep, where physics waits) or the
-predictor's liveliness token gone puts it in the stated safe mode ("safe" commands: hold still)
-and every frame is answered at once until predictions return. It keeps the trial's trace
+for `stale_ms` (real time; `lockstep_stale_ms` in lockstep, where physics waits) while a frame
+waits for one, or the predictor's liveliness token gone, puts it in the stated safe mode ("safe"
+commands: hold still) and every frame is answered at once until predictions return. In real time
+only the newest complete frame is answered, once the inputs already waiting are taken in: frames
+before it are given up (counted superseded), so a controller that fell behind answers the
+present, not a backlog. It keeps the trial's trace
 (everything it received and sent) and answers it on `<prefix>/controller/trace`.
 """
 
@@ -37,6 +40,7 @@ from slipguard.stack_config import StackConfig, inbox_capacity
 from slipguard.trials import controller_core
 
 log = logging.getLogger("slipguard.controller")
+MAX_PUT_OFF = 64  # real time: inputs taken in at most before answering (a backlog's worth)
 
 
 @dataclass
@@ -76,6 +80,7 @@ class ControllerService:
         self.trace = Trace()  # of the trial `spec`: what arrived and what was sent
         self.predictor_alive = True  # until the liveliness watch says otherwise
         self.last_prediction_ns = 0
+        self.put_off = 0  # real time: inputs taken in since the last answer (see _put_off)
         cap = inbox_capacity(config.clock)
         shell.subscribe(keys.arm_state(), ArmState, self.on_arm, capacity=cap)
         sensor = {
@@ -122,6 +127,9 @@ class ControllerService:
             return
         if (result.trial, result.run) == (self.spec.trial, self.spec.run):  # not an old attempt
             log.info("trial %d ended by the arm (%s)", result.trial, result.end)
+            unanswered = result.frames - self.join.next_seq  # real time: ended before answered
+            if unanswered > 0:
+                self.shell.counters.add(self.key_cmd, "superseded", unanswered)
             self.ctl = None
             self.shell.state["mode"] = "-"
 
@@ -193,36 +201,51 @@ class ControllerService:
 
     # --- the join -----------------------------------------------------------------------------
     def advance(self) -> None:
-        """Answer every frame whose inputs are complete, in seq order."""
+        """Answer every frame whose inputs are complete, in seq order. Real time: only the
+        newest complete frame matters, so frames before it are given up (counted superseded)."""
         j = self.join
+        if self.realtime and self._put_off():
+            return
         while self.ctl is not None:
+            if self.realtime:
+                self._skip_to_newest()
             seq = j.next_seq
             arm, item = j.arm.get(seq), j.frames.get(seq)
-            if arm is None or item is None:
-                if self.realtime and self._skip_incomplete():
-                    continue
-                return
-            pred = j.preds.get(seq)
-            waiting = item.had_baseline and self.ctl.mode != "safe"
-            if pred is None and waiting:
-                if self.realtime and self._skip_incomplete():
-                    continue
-                return
-            self._answer(seq, arm, item, pred)
+            if arm is None or item is None or not self._complete(seq):
+                break
+            self._answer(seq, arm, item, j.preds.get(seq))
+        if self.ctl is not None and not any(self._awaits(s) for s in j.frames):
+            self.ctl.nothing_awaited()  # e.g. the trial's last frame is answered
 
-    def _skip_incomplete(self) -> bool:
-        """Real time: give up on frame next_seq once a later frame is complete (count late)."""
+    def _put_off(self) -> bool:
+        """Real time: take in what is already waiting before answering (it may complete a newer
+        frame), but never put off more than MAX_PUT_OFF inputs in a row."""
+        if self.shell.queued() and self.put_off < MAX_PUT_OFF:
+            self.put_off += 1
+            return True
+        self.put_off = 0
+        return False
+
+    def _awaits(self, seq: int) -> bool:
+        """Does frame `seq` (arrived, not answered) still wait for its prediction?"""
+        item = self.join.frames[seq]
+        return item.had_baseline and self.ctl.mode != "safe" and seq not in self.join.preds
+
+    def _complete(self, seq: int) -> bool:
+        """Has everything frame `seq` needs arrived (arm state, frame, prediction if due)?"""
         j = self.join
-        safe = self.ctl.mode == "safe"  # then a frame needs no prediction to be answered
-        ready = j.frames if safe else j.preds
-        later = [s for s in ready if s > j.next_seq and s in j.arm and s in j.frames]
-        if not later:
-            return False
-        for seq in range(j.next_seq, min(later)):
+        return seq in j.arm and seq in j.frames and not self._awaits(seq)
+
+    def _skip_to_newest(self) -> None:
+        """Real time: jump to the newest complete frame; the ones before it are superseded."""
+        j = self.join
+        newest = max((s for s in j.frames if s > j.next_seq and self._complete(s)), default=None)
+        if newest is None:
+            return
+        for seq in range(j.next_seq, newest):
             self._forget(seq)
-            self.shell.count_late(self.key_cmd)
-        j.next_seq = min(later)
-        return True
+        self.shell.counters.add(self.key_cmd, "superseded", newest - j.next_seq)
+        j.next_seq = newest
 
     def _forget(self, seq: int) -> None:
         j = self.join

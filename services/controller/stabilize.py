@@ -81,6 +81,7 @@ class Stabilizer:
         self._last_slip: int | None = None  # seq of the last slip prediction
         self._slip_since: int | None = None  # seq the current slip run began
         self._last_prediction_ns: int | None = None
+        self._awaited_since: int | None = None  # a frame has waited for its prediction since
         self._predictor_alive = True
         self._resume_mode = "waiting"
         self._last_seq = 0
@@ -125,10 +126,16 @@ class Stabilizer:
         return self._command(pred, self._law(pred))
 
     def expect_prediction(self, now_ns: int) -> None:
-        """A frame now waits for a prediction: the staleness clock runs from here if no
-        prediction came yet (a predictor that never answers is stale too)."""
-        if self._last_prediction_ns is None:
-            self._last_prediction_ns = now_ns
+        """A frame now waits for a prediction: the staleness clock runs from here unless a
+        prediction came later (a predictor that never answers is stale too)."""
+        if self._awaited_since is None:
+            self._awaited_since = now_ns
+
+    def nothing_awaited(self) -> None:
+        """No frame waits for a prediction (all answered, or the trial's frames ended): no
+        prediction is due, so none can be stale. The watchdog watches the predictor only
+        while it owes an answer, so the end of a trial never reads as a dead predictor."""
+        self._awaited_since = None
 
     def on_alive(self, now_ns: int) -> None:
         """A prediction for a frame already answered (in safe mode): a sign of life only; no
@@ -138,11 +145,14 @@ class Stabilizer:
             self.mode = self._resume_mode
 
     def on_tick(self, now_ns: int) -> Cmd | None:
-        """Watchdog: a safe-mode command when predictions are stale or the predictor is gone."""
+        """Watchdog: a safe-mode command when the predictor is gone, or a frame has waited for
+        its prediction for `stale_ms` with no prediction in that time (stale)."""
         if self.mode in ("safe", "done"):
             return None
-        last = self._last_prediction_ns
-        stale = last is not None and now_ns - last > self.config.stale_ms * 1e6
+        since = self._awaited_since
+        if since is not None and self._last_prediction_ns is not None:
+            since = max(since, self._last_prediction_ns)
+        stale = since is not None and now_ns - since > self.config.stale_ms * 1e6
         if stale or not self._predictor_alive:
             return self._enter_safe(now_ns)
         return None

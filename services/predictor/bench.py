@@ -396,7 +396,7 @@ def _run_size(args: argparse.Namespace) -> int:
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:
-    """Register `slipguard bench {predict, forest-size, campaign}`."""
+    """Register `slipguard bench {predict, forest-size, campaign, realtime}`."""
     p = sub.add_parser(
         "bench",
         help="benchmarks of the served slip models",
@@ -440,8 +440,10 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     ps.add_argument("--quick", action="store_true", help="3 settings, 10/20 trees, 2 objects")
     ps.set_defaults(run=_run_size)
     from slipguard.campaign_bench import add_parser as add_campaign_bench
+    from slipguard.realtime_bench import add_parser as add_realtime_bench
 
     add_campaign_bench(bsub)
+    add_realtime_bench(bsub)
     for q in (pp, ps):
         q.add_argument("--dataset", type=Path, help="dataset (default: collect --quick in tmp)")
         q.add_argument("--feature", default="delta", help="feature name (default delta)")

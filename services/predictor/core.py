@@ -47,9 +47,13 @@ class PredictorCore:
         self.baseline = np.asarray(baseline.values, float)
         self._stream.reset()
 
-    def on_frame(self, frame: BioTacFrame) -> list[SlipPrediction]:
-        """p(slip) of every model for this frame; nothing until the baseline is known."""
+    def on_frame(self, frame: BioTacFrame, *, infer: bool = True) -> list[SlipPrediction]:
+        """p(slip) of every model for this frame; nothing until the baseline is known. With
+        `infer=False` the frame only enters the features' history (a superseded frame)."""
         if self.baseline is None:
+            return []
+        if not infer:
+            self._stream.feed(frame.vector() - self.baseline)
             return []
         probs = self._stream.push(frame.vector() - self.baseline)
         labels = self._stream.labels

@@ -287,6 +287,12 @@ class StreamingPredictor:
         for group in self._groups.values():
             group.streamer.reset()
 
+    def feed(self, x_t: np.ndarray) -> None:
+        """Add the tared frame x_t (44,) to every feature's history without inference (real
+        time: a newer frame is already waiting, so this one's answer would come too late)."""
+        for group in self._groups.values():
+            group.x[0] = group.streamer.push(x_t)
+
     def push(self, x_t: np.ndarray) -> np.ndarray:
         """p(slip) of each model (`names` order) for the tared frame x_t (44,)."""
         for group in self._groups.values():

@@ -3,7 +3,9 @@
 Each BioTac frame on `<prefix>/sensor/<finger>/frame` is tared with the sensor's baseline and
 pushed through every model (streamed features, §2.3; ONNX forests, one per horizon or feature);
 each model's answer goes out on `<prefix>/predictor/<finger>/slip/<model>` with the frame's seq
-and stamp and the latency from frame received to prediction published. Models are listed,
+and stamp and the latency from frame received to prediction published (real time: a frame
+with a newer one already waiting is only added to the features' history, counted superseded).
+Models are listed,
 inspected, swapped and rolled back through `<prefix>/predictor/models[/<name>]` between two
 frames. A TrialSpec on `<prefix>/predictor/trial` checks that the trial's model is served and
 forgets the last trial's baseline; at start the predictor asks the sensor for its baseline.
@@ -41,12 +43,14 @@ class PredictorService:
         self.core = PredictorCore(models)
         log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
         keys = shell.keys
+        self.realtime = config.clock == "realtime"
+        self.key_sensor, self.key_frame = keys.sensor(c.finger), keys.frame(c.finger)
         cap = inbox_capacity(config.clock)
         sensor = {
             keys.frame(c.finger): (BioTacFrame, self.on_frame),
             keys.baseline(c.finger): (SensorBaseline, self.on_baseline),
         }  # one subscription: a baseline is handled exactly between the frames it came between
-        shell.subscribe_ordered(keys.sensor(c.finger), sensor, capacity=cap)
+        shell.subscribe_ordered(self.key_sensor, sensor, capacity=cap)
         shell.queryable(keys.trial("predictor"), self.on_trial)
         ModelService(self.core).declare(shell)
         self.ask_baseline()
@@ -79,7 +83,14 @@ class PredictorService:
         self.core.on_baseline(baseline)
 
     def on_frame(self, frame: BioTacFrame) -> None:
+        """Predict this frame with every model. Real time: if a newer sensor message is already
+        waiting, this frame only enters the features' history (counted superseded), so a
+        predictor that fell behind answers the newest frame, not a backlog."""
         received = self.shell.received_ns
+        if self.realtime and self.core.baseline is not None and self.shell.queued(self.key_sensor):
+            self.core.on_frame(frame, infer=False)
+            self.shell.counters.add(self.key_frame, "superseded")
+            return
         for pred in self.core.on_frame(frame):
             latency = max(time.perf_counter_ns() - received, 0)
             key = self.shell.keys.slip(self.finger, pred.model)

@@ -42,10 +42,9 @@ class SensorService:
         self.probe = None  # replay: a publisher that tells when a frame subscriber appears
         shell.queryable(self.key_baseline, self.on_baseline_query)
         if self.config.source == "sim":
-            lockstep = config.clock == "lockstep"
-            shell.subscribe(
-                keys.arm_contact(), ContactState, self.on_contact, capacity=None if lockstep else 8
-            )
+            # every contact is one frame of the stream, in either clock: the features downstream
+            # need them all, and a frame costs far less than a period, so a stall drains fast
+            shell.subscribe(keys.arm_contact(), ContactState, self.on_contact, capacity=None)
             shell.queryable(keys.trial("sensor"), self.on_trial)
         else:
             self.start_replay()

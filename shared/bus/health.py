@@ -26,6 +26,7 @@ class KeyCounters(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     late: int = 0  # handled after its deadline (receipt -> handler done), or flagged late
     dropped: int = 0  # evicted from a full inbox before it was handled
     errors: int = 0  # handler raised
+    superseded: int = 0  # real time: skipped because a newer message was already there
 
 
 class Health(_Message, frozen=True, kw_only=True):
@@ -50,6 +51,7 @@ class Health(_Message, frozen=True, kw_only=True):
     keys: dict[str, KeyCounters] = msgspec.field(default_factory=dict)
     last_error: str = ""
     state: dict[str, str] = msgspec.field(default_factory=dict)  # the service's own, e.g. mode
+    superseded: int = 0  # real time: messages skipped for a newer one (only the newest matters)
 
 
 _FIELDS = KeyCounters.__struct_fields__

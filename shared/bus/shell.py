@@ -1,7 +1,8 @@
 """The Zenoh shell around a pure service core (DESIGN §3): session, liveliness, health, shutdown.
 
 Threading: zenoh callbacks run on zenoh-owned threads and must not block, so they only copy the
-payload into a bounded per-key inbox lane (oldest evicted and counted `dropped` when full). The
+payload into a bounded per-key inbox lane (oldest evicted and counted `dropped` when full; a
+`latest` lane keeps only the newest message and counts the ones it replaced `superseded`). The
 thread calling `run()`/`spin()` (the service's main thread) decodes strictly, calls handlers,
 liveliness and query callbacks one at a time in arrival order, so a core needs no locks.
 The health queryable is answered on the zenoh thread from lock-protected counters.
@@ -85,6 +86,7 @@ class _Lane:
     deliver: Callable[[Any], None]
     evict: Callable[[Any], None] | None = None
     items: deque = field(default_factory=deque)
+    latest: bool = False  # keep only the newest item: an evicted one was superseded, not lost
 
 
 class _Inbox:
@@ -97,11 +99,17 @@ class _Inbox:
         self._on_drop = on_drop
 
     def lane(
-        self, key: str, capacity: int | None, deliver: Callable, evict: Callable | None = None
+        self,
+        key: str,
+        capacity: int | None,
+        deliver: Callable,
+        evict: Callable | None = None,
+        *,
+        latest: bool = False,
     ) -> _Lane:
         if capacity is not None and capacity < 1:
             raise ValueError(f"inbox capacity {capacity} for {key}: must be >= 1 or None")
-        lane = _Lane(key, capacity, deliver, evict)
+        lane = _Lane(key, 1 if latest else capacity, deliver, evict, latest=latest)
         with self._cond:
             self._lanes.append(lane)
         return lane
@@ -128,6 +136,12 @@ class _Inbox:
                 return None
             lane = min(heads, key=lambda la: la.items[0][0])
             return lane, lane.items.popleft()[1]
+
+    def queued(self, lane: _Lane | None = None) -> int:
+        """Items waiting in `lane` (None: in every lane) now: is newer input already there?"""
+        with self._cond:
+            lanes = self._lanes if lane is None else [lane]
+            return sum(len(la.items) for la in lanes)
 
     def wake(self) -> None:
         with self._cond:
@@ -191,6 +205,7 @@ class ServiceShell:
         self._warn = _RateLimitedLog(self._log).warn
         self._inbox = _Inbox(self._count_drop)
         self._ordered: dict[str, dict] = {}  # subscribe_ordered: pattern -> routes
+        self._lanes: dict[str, _Lane] = {}  # subscribe_ordered: pattern -> its lane
         self._control = self._inbox.lane("control", CONTROL_CAPACITY, self._run_control)
         self._control.evict = self._evict_control
         self._session: zenoh.Session | None = None
@@ -269,12 +284,15 @@ class ServiceShell:
         capacity: int | None = 64,
         deadline_s: float | None = None,
         pass_key: bool = False,
+        latest: bool = False,
     ) -> None:
         """Decode messages of type `kind` on `key` strictly and call `handler(msg)` in the loop.
 
         Bad payloads are counted `rejected` and logged (rate-limited); a full lane evicts its
         oldest item (`dropped`; `capacity=None` never drops, for lockstep runs); handling later
-        than `deadline_s` after receipt counts `late`.
+        than `deadline_s` after receipt counts `late`. With `latest` (real time, where only the
+        newest message matters) the lane holds one message: a newer one replaces it, and the
+        replaced one is counted `superseded` (not decoded, never handled).
         With `pass_key`, the handler is called as `handler(concrete_key, msg)`.
         """
         deadline_ns = None if deadline_s is None else int(deadline_s * 1e9)
@@ -282,7 +300,7 @@ class ServiceShell:
         def deliver(item: tuple[int, str, bytes]) -> None:
             self._deliver(key, kind, handler, deadline_ns, pass_key, item)
 
-        self._listen(key, self._inbox.lane(key, capacity, deliver))
+        self._listen(key, self._inbox.lane(key, capacity, deliver, latest=latest))
 
     def subscribe_ordered(
         self,
@@ -306,14 +324,21 @@ class ServiceShell:
             self._deliver(item[1], route[0], route[1], None, False, item)
 
         self._ordered[pattern] = routes
-        self._listen(pattern, self._inbox.lane(pattern, capacity, deliver))
+        self._lanes[pattern] = lane = self._inbox.lane(pattern, capacity, deliver)
+        self._listen(pattern, lane)
+
+    def queued(self, key: str | None = None) -> int:
+        """Messages waiting (not yet handled) on the ordered subscription `key` (None: on every
+        subscription and control lane): in real time a handler can tell that newer input is
+        already there and skip, or put off, stale work."""
+        return self._inbox.queued(None if key is None else self._lanes[key])
 
     def _count_drop(self, lane: _Lane, item: Any) -> None:
         """A full lane evicted `item`: count it where its receipt would have been counted (an
-        ordered lane's samples under their concrete key)."""
+        ordered lane's samples under their concrete key); a `latest` lane's was superseded."""
         routes = self._ordered.get(lane.key, {})
         key = item[1] if isinstance(item, tuple) and item[1] in routes else lane.key
-        self.counters.add(key, "dropped")
+        self.counters.add(key, "superseded" if lane.latest else "dropped")
 
     def _listen(self, key_expr: str, lane: _Lane) -> None:
         """One zenoh subscriber whose callback only copies into `lane`. It runs on zenoh's
