@@ -87,7 +87,7 @@ def health_rows(session: zenoh.Session, keys: Keys, timeout: float) -> list[tupl
     return rows
 
 
-COLUMNS = ("service", "pid", "mode", "up_s", "recv", "rej", "pub", "late", "drop", "err")
+COLUMNS = ("service", "pid", "mode", "up_s", "recv", "rej", "pub", "late", "drop", "sup", "err")
 COLUMNS += ("p50_ms", "p99_ms")
 
 
@@ -99,21 +99,21 @@ def format_status(rows: list[tuple[str, object]], *, per_key: bool = False) -> s
         if isinstance(h, Health):
             table.append((
                 name, str(h.pid), h.mode, f"{h.uptime_s:.0f}", str(h.received), str(h.rejected),
-                str(h.published), str(h.late), str(h.dropped), str(h.errors),
+                str(h.published), str(h.late), str(h.dropped), str(h.superseded), str(h.errors),
                 f"{h.latency_p50_ms:.2f}", f"{h.latency_p99_ms:.2f}",
             ))  # fmt: skip
             if per_key:
                 for key, c in sorted(h.keys.items()):
                     notes.append(
                         f"  {name} {key}: recv {c.received} rej {c.rejected} pub {c.published} "
-                        f"late {c.late} drop {c.dropped} err {c.errors}"
+                        f"late {c.late} drop {c.dropped} sup {c.superseded} err {c.errors}"
                     )
             if h.state:
                 notes.append(f"  {name}: " + ", ".join(f"{k} {v}" for k, v in h.state.items()))
             if h.last_error:
                 notes.append(f"  {name} last error: {h.last_error}")
         else:
-            table.append((name, "-", "-", "-", "-", "-", "-", "-", "-", "-", "-", "-"))
+            table.append((name, *["-"] * (len(COLUMNS) - 1)))
             notes.append(f"  {name}: {h}")
     widths = [max(len(r[i]) for r in table) for i in range(len(COLUMNS))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in table]
@@ -206,8 +206,9 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         description=(
             "Queries the liveliness tokens <prefix>/alive/* and the health queryables "
             "<prefix>/*/health and prints one row per service: pid, mode, uptime, received, "
-            "rejected, published, late, dropped, handler errors, latency p50/p99. Exit code 1 "
-            "when no service is alive or an --expect-ed one is missing."
+            "rejected, published, late, dropped, superseded (real time: skipped for a newer one), "
+            "handler errors, latency p50/p99. Exit code 1 when no service is alive or an "
+            "--expect-ed one is missing."
         ),
     )
     _add_tool_bus(p)

@@ -174,8 +174,8 @@ def test_status_table_shows_counters_and_missing_health():
     h = Health(
         service="sensor", pid=42, zid="z", mode="peer", stamp_ns=0, uptime_s=3.0,
         received=10, rejected=2, published=5, late=1, dropped=0, errors=0, latency_n=10,
-        latency_p50_ms=0.25, latency_p90_ms=0.5, latency_p99_ms=1.5,
-        keys={"k": KeyCounters(received=10, rejected=2)},
+        latency_p50_ms=0.25, latency_p90_ms=0.5, latency_p99_ms=1.5, superseded=7,
+        keys={"k": KeyCounters(received=10, rejected=2, superseded=7)},
     )  # fmt: skip
     text = format_status([("sensor", h), ("arm", "no health reply")], per_key=True)
     header, sensor, arm, *notes = text.splitlines()
@@ -190,12 +190,13 @@ def test_status_table_shows_counters_and_missing_health():
         "5",
         "1",
         "0",
+        "7",
         "0",
         "0.25",
         "1.50",
     ]
     assert arm.split()[0] == "arm" and "arm: no health reply" in notes[-1]
-    assert any("recv 10 rej 2" in n for n in notes)
+    assert any("recv 10 rej 2" in n and "sup 7" in n for n in notes)
 
 
 # -- real processes ----------------------------------------------------------------------------
