@@ -342,6 +342,35 @@ def test_an_ordered_subscription_counts_drops_and_receipts_under_the_same_keys(p
     assert a.counters.get(a.keys.sensor("ff"), "dropped") == 0
 
 
+def test_a_latest_lane_keeps_the_newest_message_and_counts_the_rest_superseded(pair):
+    """Real time: the arm's commands. Nothing is decoded or handled twice, nothing is lost
+    without a count, and the ordered lane says how much waits behind the message in hand."""
+    a, b = pair
+    key = a.keys.cmd("ff")
+    handled: list[int] = []
+    a.subscribe(key, VelocityCommand, lambda c: handled.append(c.seq), latest=True)
+    frames = a.keys.frame("ff")
+    waiting: list[int] = []
+    routes = {frames: (BioTacFrame, lambda f: waiting.append(a.queued(a.keys.sensor("ff"))))}
+    a.subscribe_ordered(a.keys.sensor("ff"), routes)
+    pub, pub_f = b.session.declare_publisher(key), b.session.declare_publisher(frames)
+    wait_matched(pub)
+    wait_matched(pub_f)
+    for seq in range(30):  # a's loop is not running: only the newest command stays
+        pub.put(encode(VelocityCommand(seq=seq, stamp_ns=seq, linear=[0.0, 0.0, 0.01])))
+    for seq in range(5):
+        pub_f.put(encode(heartbeat.rest_frame(seq, seq)))
+    end = time.monotonic() + WAIT_S
+    while (a.counters.get(key, "superseded") < 29 or a.queued() < 6) and time.monotonic() < end:
+        time.sleep(0.02)
+    assert a.queued() == 6  # one command and five frames wait
+    a.spin(0.2)
+    assert handled == [29]
+    assert waiting == [4, 3, 2, 1, 0]  # newer frames waiting behind each one handled
+    h = a.health()
+    assert (h.superseded, h.dropped, h.keys[key].received) == (29, 0, 1)
+
+
 # -- liveliness ------------------------------------------------------------------------------
 def test_liveliness_watcher_sees_a_killed_process_go(capsys):
     shell, ep = probe()

@@ -69,6 +69,25 @@ def test_predictions_match_the_model_on_tared_features(setup):
     assert all(p.horizon_frames == 5 for p in got)
 
 
+def test_a_superseded_frame_enters_the_history_so_the_next_answer_is_unchanged(setup):
+    """Real time: frames skipped for a newer one (infer=False) still feed the features, so
+    the answers that follow equal those of a core that predicted every frame."""
+    registry, names, trial = setup
+    model_dir = registry.model_dir(names["a"][0].name)
+    every, skipping = PredictorCore([load_model(model_dir)]), PredictorCore([load_model(model_dir)])
+    for core in (every, skipping):
+        core.on_baseline(baseline_of(trial))
+    want, got = [], []
+    for f in frames_of(trial):
+        want += every.on_frame(f)
+        skip = f.seq % 3 != 0  # two of every three frames superseded
+        out = skipping.on_frame(f, infer=not skip)
+        assert len(out) == (0 if skip else 1)
+        got += out
+    assert got and [p.seq for p in got] == list(range(0, len(want), 3))
+    assert got == [p for p in want if p.seq % 3 == 0]
+
+
 def test_swap_between_frames_answers_every_frame_once_and_rolls_back(setup):
     registry, names, trial = setup
     core = PredictorCore([load_model(registry.model_dir(names["a"][0].name))])

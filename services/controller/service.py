@@ -287,6 +287,8 @@ class ControllerService:
         now = time.monotonic_ns()
         cmd = ctl.on_tick(now)
         if cmd is None:
+            if self.realtime:
+                self.advance()  # a frame put off behind an input that answers none (a query)
             return
         since = self.last_prediction_ns
         reaction_ms = (now - since) / 1e6 if since else 0.0
