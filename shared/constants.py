@@ -1,7 +1,7 @@
 """Numbers from the paper, the BioTac and the PA-10, each named once.
 
 Section and equation numbers refer to Veiga, Peters, Hermans, IEEE Trans. Haptics 2018;
-DESIGN.md sections 5-6 give the sources of the sensor and arm facts.
+docs/design.md §5-6 give the sources of the sensor and arm facts.
 """
 
 import numpy as np
@@ -11,7 +11,7 @@ FRAME_HZ = 100  # every BioTac channel, the predictor and the controller run at 
 FRAME_DT = 1.0 / FRAME_HZ
 PAC_PER_FRAME = 22  # Pac is sampled at 2.2 kHz and delivered in batches of 22 per frame
 PAC_HZ = FRAME_HZ * PAC_PER_FRAME
-SUBSTEPS = PAC_PER_FRAME  # physics substeps per frame: one Pac sample per step (DESIGN §5)
+SUBSTEPS = PAC_PER_FRAME  # physics substeps per frame: one Pac sample per step (docs/design.md §5)
 PHYSICS_DT = FRAME_DT / SUBSTEPS
 
 # --- BioTac layout (eq. 2) -----------------------------------------------------------------
@@ -25,7 +25,7 @@ X_PDC = N_ELECTRODES + PAC_PER_FRAME
 X_TDC, X_TAC = X_PDC + 1, X_PDC + 2
 
 # Electrode positions (mm) and outward normals in the sensor frame: +x toward the tip, pad on
-# -z (balakumar-s/biotac_force_net, TAMS Gazebo plugin; DESIGN §6).
+# -z (balakumar-s/biotac_force_net, TAMS Gazebo plugin; docs/design.md §6).
 ELECTRODE_POSITIONS_MM = np.array(
     [
         [0.993, -4.855, -1.116],
@@ -73,7 +73,7 @@ ELECTRODE_NORMALS = np.array(
     ]
 )
 
-# --- Fingertip geometry and skin (DESIGN §5-6; Narang et al., NVlabs/biotac_sim) -----------
+# --- Fingertip geometry and skin (docs/design.md §5-6; Narang et al., NVlabs/biotac_sim) ---
 TIP_RADIUS_M = 0.007
 TIP_CYLINDER_M = 0.012  # cylindrical part of the capsule; tip cap centre at x = 0
 SKIN_E_EFFECTIVE_PA = 1.7e6  # Hertz E* of the skin

@@ -1,4 +1,4 @@
-"""Wire messages, defined once (DESIGN §4): msgspec Structs, MessagePack on the wire.
+"""Wire messages, defined once (docs/design.md §4): msgspec Structs, MessagePack on the wire.
 
 Decoding is strict: a payload of the wrong type, size or schema version, or carrying a
 non-finite number, raises `MessageError` with one line naming the message and the problem.
@@ -24,6 +24,7 @@ from slipguard.constants import (
     SUBSTEPS,
     TRIAL_MAX_S,
 )
+from slipguard.errors import UserError
 
 SCHEMA_VERSION = 1
 
@@ -33,7 +34,7 @@ Vec3 = Annotated[list[float], Meta(min_length=3, max_length=3)]
 Quat = Annotated[list[float], Meta(min_length=4, max_length=4)]  # x, y, z, w (pybullet order)
 
 
-class MessageError(ValueError):
+class MessageError(UserError, ValueError):
     """A payload that is not a valid slipguard message."""
 
 
@@ -97,7 +98,7 @@ class BioTacFrame(_Message, frozen=True, kw_only=True):
 
 
 class Material(_Message, frozen=True, kw_only=True):
-    """Surface properties of the touched object that shape the tactile signal (DESIGN §6)."""
+    """Surface properties of the touched object that shape the signal (docs/design.md §6)."""
 
     name: str
     friction: Annotated[float, Meta(ge=0.0)]  # combined Coulomb coefficient mu

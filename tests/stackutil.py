@@ -1,4 +1,4 @@
-"""Helpers for the multi-process stack tests: a small model registry and a running stack."""
+"""Helpers for the multi-process stack tests: a running stack and trace comparisons."""
 
 from __future__ import annotations
 
@@ -11,20 +11,15 @@ from pathlib import Path
 import msgspec
 import zenoh
 
-from slipguard.bringup import stack_up
 from slipguard.bus.keys import Keys
-from slipguard.demo import DETECTOR, PREDICTOR, prepare
-from slipguard.driver import StackDriver
-from slipguard.launcher import Launcher, Plan, plan_stack, slipguard_stack
+from slipguard.stack.bringup import stack_up
+from slipguard.stack.driver import StackDriver
+from slipguard.stack.launcher import Launcher, Plan, plan_stack, slipguard_stack
+from slipguard.tools.demo import DETECTOR, PREDICTOR
 
 FOLLOWED = PREDICTOR  # the demo's models (QUICK_TRAIN): prediction 100 ms ahead
 READY_S = 600.0  # a safety net for a hung service, far beyond any busy machine's start-up
-__all__ = ["DETECTOR", "FOLLOWED", "make_registry", "running_stack"]
-
-
-def make_registry(root: Path) -> tuple[Path, Path]:
-    """The demo's quick dataset and models (QUICK_TRAIN) under `root`: (dataset, registry)."""
-    return root / "dataset", prepare(root)
+__all__ = ["DETECTOR", "FOLLOWED", "running_stack"]
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""The physics-based BioTac model (DESIGN §6): ranges, determinism, physical relations, precursor.
+"""The physics-based BioTac model (docs/design.md §6): ranges, determinism, physics, precursor.
 
 Inputs are synthetic ContactStates (no pybullet). Frames are compared with the real ranges of
 ../shared/data/real/README.md; one test reads a Penn recording in place when it is present.
@@ -15,7 +15,6 @@ from scipy.stats import spearmanr
 
 from slipguard.constants import ADC_MAX, ELECTRODE_POSITIONS_MM, PAC_HZ, PHYSICS_DT, SUBSTEPS
 from slipguard.messages import BioTacFrame, ContactState, Material, decode, encode
-from slipguard.paths import real_data_dir
 from slipguard.sensor import lti
 from slipguard.sensor.biotac import BioTacModel, BioTacParams, ContactError
 
@@ -174,10 +173,8 @@ def test_rest_statistics_within_real_ranges():
     assert abs(out["tac"].mean() - lv[43]) < 5 and out["tac"].std() < 5
 
 
-def test_rest_pac_noise_resembles_a_penn_recording():
-    path = real_data_dir() / "penn-haptics" / "cork.h5"
-    if not path.is_file():
-        pytest.skip("real Penn recordings not present")
+def test_rest_pac_noise_resembles_a_penn_recording(real_root):
+    path = real_root / "penn-haptics" / "cork.h5"
     h5py = pytest.importorskip("h5py")
     with h5py.File(path, "r") as f:
         real = f["cork_pdc100_1cm_01/finger_0/pac"][:600].astype(float)

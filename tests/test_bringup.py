@@ -12,18 +12,21 @@ import threading
 import time
 
 import msgspec
+import pytest
 import zenoh
 
-from slipguard.bringup import stack_up
 from slipguard.bus.config import DEFAULT_CONNECT_TIMEOUT_MS, endpoint, free_ports, zenoh_config
 from slipguard.bus.keys import Keys
-from slipguard.launcher import HEARTBEAT_STACK, Stack, plan_stack
+from slipguard.stack.bringup import stack_up
+from slipguard.stack.launcher import HEARTBEAT_STACK, Stack, plan_stack
+
+pytestmark = pytest.mark.stack
 
 SLOW_S = DEFAULT_CONNECT_TIMEOUT_MS / 1e3 + 2  # longer than a client would wait at open
 # The heartbeat service, started only after SLOW_S (python -c CODE <bus options>).
 SLOW = (
     f"import runpy, sys, time; time.sleep({SLOW_S:g}); sys.argv[0] = 'heartbeat'; "
-    "runpy.run_module('slipguard.bus.heartbeat', run_name='__main__')"
+    "runpy.run_module('slipguard.testing.heartbeat', run_name='__main__')"
 )
 
 

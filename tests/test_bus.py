@@ -2,7 +2,7 @@
 
 Every session uses explicit tcp/127.0.0.1 endpoints with multicast scouting off; other processes
 are started with spawn (multiprocessing) or as fresh interpreters (subprocess), never forked
-after a session is open (DESIGN §4).
+after a session is open (docs/design.md §4).
 """
 
 import multiprocessing as mp
@@ -30,7 +30,6 @@ from slipguard.bus import (
     add_bus_arguments,
     endpoint,
     free_ports,
-    heartbeat,
     message_type,
     zenoh_config,
 )
@@ -43,6 +42,7 @@ from slipguard.messages import (
     decode,
     encode,
 )
+from slipguard.testing import heartbeat
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy" / "zenoh"
 WAIT_S = 30.0  # generous: the machine is shared and slow; no test asserts a duration
@@ -78,7 +78,7 @@ def probe(name: str = "probe") -> tuple[ServiceShell, str]:
 
 def start_heartbeat(ep: str, *args: str) -> subprocess.Popen:
     """A heartbeat service in a fresh interpreter, dialling `ep`, listening nowhere."""
-    cmd = [sys.executable, "-m", "slipguard.bus.heartbeat", "--connect", ep, "--no-listen"]
+    cmd = [sys.executable, "-m", "slipguard.testing.heartbeat", "--connect", ep, "--no-listen"]
     return subprocess.Popen([*cmd, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 

@@ -7,10 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from slipguard.collect import collect, plan_trials, run_trial
-from slipguard.config import CollectConfig
+from slipguard.config.files import CollectConfig
 from slipguard.constants import ADC_MAX, LABEL_NO_CONTACT, LABEL_SLIP, LABEL_STATIC
-from slipguard.dataset import load_dataset, read_manifest
+from slipguard.data.dataset import load_dataset, read_manifest
+from slipguard.experiments.collect import collect, collect_trial, plan_trials
 
 SMALL = CollectConfig(objects=["box", "ball"], target_pdc=[50.0], repetitions=2)
 
@@ -43,8 +43,8 @@ def test_same_seed_gives_byte_identical_dataset(dataset, tmp_path):
 
 def test_other_seed_differs(dataset):
     spec = plan_trials(SMALL, seed=7)[0]
-    a = run_trial(spec, 7, SMALL)
-    b = run_trial(spec, 8, SMALL)
+    a = collect_trial(spec, 7, SMALL)
+    b = collect_trial(spec, 8, SMALL)
     assert not np.array_equal(a.pac[:50], b.pac[:50])
 
 
@@ -82,7 +82,7 @@ def test_interrupted_collection_resumes_to_the_same_bytes(dataset, tmp_path):
 
 
 def test_resume_refuses_another_seed(dataset):
-    from slipguard.dataset import DatasetError
+    from slipguard.data.dataset import DatasetError
 
     with pytest.raises(DatasetError, match="seed"):
         collect(dataset, seed=8, config=SMALL, workers=1, progress=False)

@@ -16,7 +16,7 @@ import zenoh
 
 from slipguard import cli
 from slipguard.bus import BusConfig, endpoint, free_ports, zenoh_config
-from slipguard.launcher import SLIPGUARD_STACK
+from slipguard.stack.launcher import SLIPGUARD_STACK
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "deploy" / "compose"

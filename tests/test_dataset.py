@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from slipguard.constants import LABEL_NO_CONTACT, LABEL_SLIP, LABEL_STATIC
-from slipguard.dataset import (
+from slipguard.data.dataset import (
     FORMAT_VERSION,
     DatasetError,
     Trial,
@@ -19,8 +19,8 @@ from slipguard.dataset import (
     write_dataset,
     write_trial,
 )
-from slipguard.labels import displacement_per_frame, label_frames
-from slipguard.split import held_out_repetitions
+from slipguard.data.split import held_out_repetitions
+from slipguard.tactile.labels import displacement_per_frame, label_frames
 
 
 def make_trial(n=50, seed=0, trial_id="t0"):

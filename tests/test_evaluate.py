@@ -9,23 +9,11 @@ import msgspec
 import numpy as np
 import pytest
 
-from slipguard.collect import collect
-from slipguard.config import QUICK_COLLECT, ConfigError
-from slipguard.dataset import Trial, load_dataset
+from slipguard.config.files import ConfigError
+from slipguard.data.dataset import Trial, load_dataset
+from slipguard.errors import UserError
 from slipguard.predictor.classifiers import FOREST_DEFAULTS
-from slipguard.predictor.evaluate import (
-    CONFIG_EXAMPLE,
-    FeatureCache,
-    add_subcommand,
-    confusion_counts,
-    dataset_objects,
-    evaluate,
-    read_records,
-    render,
-    run_fit,
-    slip_scores,
-)
-from slipguard.predictor.evaluation_plan import (
+from slipguard.predictor.evaluation.plan import (
     QUICK_EVALUATE,
     RESULTS,
     EvaluateConfig,
@@ -35,7 +23,18 @@ from slipguard.predictor.evaluation_plan import (
     load_evaluate_config,
     plan_fits,
 )
-from slipguard.predictor.frames import horizon_targets, strategy_masks
+from slipguard.predictor.evaluation.run import (
+    CONFIG_EXAMPLE,
+    FeatureCache,
+    add_subcommand,
+    dataset_objects,
+    evaluate,
+    read_records,
+    render,
+    run_fit,
+)
+from slipguard.predictor.scores import confusion_counts, slip_scores
+from slipguard.predictor.training.frames import horizon_targets, strategy_masks
 
 SECTIONS = (
     "## Setup",
@@ -52,10 +51,8 @@ PNGS = ("fig7_classifiers.png", "fig7_radial.png", "table1_channels.png", "fig9_
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ds")
-    collect(out, seed=3, config=QUICK_COLLECT, workers=2, progress=False)
-    return load_dataset(out)
+def dataset(quick_dataset):
+    return load_dataset(quick_dataset)
 
 
 @pytest.fixture(scope="module")
@@ -319,5 +316,5 @@ def test_cli_errors_are_clear(quick_run, tmp_path):
 def test_results_of_another_dataset_are_refused(quick_run, dataset):
     out, _ = quick_run
     other = msgspec.structs.replace(QUICK_EVALUATE, objects=["ball", "box"])
-    with pytest.raises(ValueError, match="another dataset"):
+    with pytest.raises(UserError, match="another dataset"):
         evaluate(dataset, out, other, progress=False)

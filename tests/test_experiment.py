@@ -12,11 +12,10 @@ import msgspec
 import numpy as np
 import pytest
 
-from slipguard.campaign_bench import SERVICES, bench_campaign
-from slipguard.campaign_bench import report as bench_report
-from slipguard.collect import collect
-from slipguard.config import QUICK_COLLECT
-from slipguard.experiment import (
+from slipguard.errors import UserError
+from slipguard.experiments.bench_campaign import SERVICES, bench_campaign
+from slipguard.experiments.bench_campaign import report as bench_report
+from slipguard.experiments.campaigns import (
     PartnerCampaign,
     PlaneCampaign,
     ResultStore,
@@ -26,8 +25,10 @@ from slipguard.experiment import (
     run_in_process,
     run_lockstep,
 )
-from slipguard.experiment_stats import PARTNER_METRICS, partner_summary, success_rates
-from slipguard.report_cli import write_report
+from slipguard.experiments.report import write_report
+from slipguard.experiments.stats import PARTNER_METRICS, partner_summary, success_rates
+
+pytestmark = [pytest.mark.stack, pytest.mark.slow]
 
 SMALL = PlaneCampaign(
     objects=["box"], features=["delta", "spectral"], horizons=[0, 10], trials=1,
@@ -44,9 +45,9 @@ trial_max_s = 2.0
 
 
 @pytest.fixture(scope="module")
-def campaign(tmp_path_factory):
+def campaign(quick_dataset, tmp_path_factory):
     root = tmp_path_factory.mktemp("campaign")
-    collect(root / "dataset", seed=0, config=QUICK_COLLECT, workers=2, progress=False)
+    (root / "dataset").symlink_to(quick_dataset)  # read only: the campaign writes beside it
     assert len(ensure_models(SMALL, root / "dataset", root / "models")) == 4
     assert ensure_models(SMALL, root / "dataset", root / "models") == []  # kept, not retrained
     return root
@@ -142,7 +143,7 @@ def test_partner_campaign_through_the_services_equals_in_process(campaign):
 def test_a_store_refuses_to_resume_a_campaign_with_other_settings(tmp_path):
     ResultStore(tmp_path / "s", settings=SMALL)
     ResultStore(tmp_path / "s", settings=SMALL)  # the same campaign resumes
-    with pytest.raises(ValueError, match="other settings"):
+    with pytest.raises(UserError, match="other settings"):
         ResultStore(tmp_path / "s", settings=msgspec.structs.replace(SMALL, trials=3))
 
 
@@ -153,5 +154,5 @@ def test_the_campaign_benchmark_times_both_ways_on_identical_rows(campaign):
     assert set(stacked.cpu_s) == set(SERVICES) and all(v > 0 for v in stacked.cpu_s.values())
     text = bench_report(base, stacked, 1, 1)
     assert "lockstep / in-process" in text and "full campaign's trials at the lockstep" in text
-    with pytest.raises(ValueError, match="holds no model"):
+    with pytest.raises(UserError, match="holds no model"):
         bench_campaign(campaign / "models", ["ball"], trials=2, workers=1, stacks=1)

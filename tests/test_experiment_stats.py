@@ -1,4 +1,4 @@
-"""Campaign analysis (slipguard.experiment_stats) and its plots on synthetic rows and traces."""
+"""Campaign analysis (slipguard.experiments.stats) and its plots on synthetic rows and traces."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from slipguard import experiment_plots as plots
-from slipguard import experiment_stats as es
 from slipguard.constants import FRAME_DT, OBJECTS
+from slipguard.experiments import plots
+from slipguard.experiments import stats as es
 
 TRIALS = 10
 

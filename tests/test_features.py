@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from slipguard.constants import FEATURE_SIZE, FRAME_DT, PAC_HZ, PAC_PER_FRAME, X_PAC, X_PDC, X_TAC
-from slipguard.features import (
+from slipguard.tactile.features import (
     CHANNELS,
     FEATURES,
     FeatureError,
@@ -17,8 +17,7 @@ from slipguard.features import (
     feature_from_card,
     make_feature,
 )
-from slipguard.paths import real_data_dir
-from slipguard.spectral import VAR_EPS_HZ2, esd, esd_stats
+from slipguard.tactile.pac_spectrum import VAR_EPS_HZ2, esd, esd_stats
 
 T_PAC = np.arange(PAC_PER_FRAME) / PAC_HZ  # sample times within one frame (s)
 SMALL_PARAMS = {  # every feature, with windows small enough for short hypothesis trials
@@ -62,18 +61,12 @@ def tone(freq_hz: float, amp: float, n_frames: int = 1, phase: float = 0.3) -> n
     return (amp * np.sin(2 * np.pi * freq_hz * t + phase)).reshape(n_frames, PAC_PER_FRAME)
 
 
-def real_trial() -> np.ndarray:
-    """Tared x_t (N, 44) of the first BioTac-slide recording (importer, else plain numpy)."""
-    path = real_data_dir() / "biotac-slide" / "mat1" / "mat1_1_bio.csv"
-    if not path.is_file():
-        pytest.skip(f"real recording {path} not available")
-    try:
-        from slipguard.sensor.importers import import_slide_sample
-    except ImportError:
-        raw = np.genfromtxt(path, delimiter=",", skip_header=1)[:, :45]
-        tdc, tac, pdc = raw[:, 1], raw[:, 2], raw[:, 3]
-        return np.column_stack([raw[:, 26:45], raw[:, 4:26], pdc, tdc, tac])
-    return import_slide_sample(path).tared()
+@pytest.fixture(scope="module")
+def real_trial(real_root) -> np.ndarray:
+    """Tared x_t (N, 44) of the first BioTac-slide recording."""
+    from slipguard.sensor.importers import import_slide_sample
+
+    return import_slide_sample(real_root / "biotac-slide" / "mat1" / "mat1_1_bio.csv").tared()
 
 
 # --- registry, sizes, names, cards ----------------------------------------------------------
@@ -312,14 +305,14 @@ def test_one_spectrum_and_many_spectra_give_the_same_statistics(s):
 
 
 @pytest.mark.parametrize("name", sorted(FEATURES))
-def test_streaming_equals_batch_on_a_real_trial(name):
-    x = real_trial()[:300]
+def test_streaming_equals_batch_on_a_real_trial(name, real_trial):
+    x = real_trial[:300]
     f = make_feature(name)
     assert_same(stream_all(f, x), f.batch(x))
 
 
-def test_all_channels_of_a_subset_stream_like_batch_on_a_real_trial():
-    x = real_trial()[:120]
+def test_all_channels_of_a_subset_stream_like_batch_on_a_real_trial(real_trial):
+    x = real_trial[:120]
     for name in ("single", "delta", "complex", "complex_delta", "window"):
         for ch in CHANNELS:
             f = make_feature(name, channels=(ch,))

@@ -13,7 +13,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from slipguard import dataset
 from slipguard.constants import (
     DQ_THRESH_M,
     FEATURE_SIZE,
@@ -26,7 +25,7 @@ from slipguard.constants import (
     P_THRESH_COUNTS,
     PAC_PER_FRAME,
 )
-from slipguard.paths import real_data_dir
+from slipguard.data import dataset
 from slipguard.sensor import importers as im
 
 PENN_FILES = ("cork.h5", "metal_bar.h5")
@@ -39,11 +38,9 @@ SLACK_PDC_PAC, SLACK_E = 10, 60
 
 
 @pytest.fixture(scope="module")
-def root() -> Path:
-    path = real_data_dir()
-    if not (path / im.PENN_DIR).is_dir() or not (path / im.SLIDE_DIR).is_dir():
-        pytest.fail(f"real BioTac recordings not found at {path}: set $SLIPGUARD_REAL_DATA")
-    return path
+def root(real_root: Path) -> Path:
+    assert (real_root / im.PENN_DIR).is_dir() and (real_root / im.SLIDE_DIR).is_dir(), real_root
+    return real_root
 
 
 @pytest.fixture(scope="module")

@@ -17,17 +17,18 @@ import msgspec
 import pytest
 
 from slipguard.bus import Health, KeyCounters, Keys, free_ports
-from slipguard.bus.heartbeat import rest_frame
-from slipguard.launcher import (
+from slipguard.messages import encode
+from slipguard.stack.launcher import (
     HEARTBEAT_STACK,
     ROUTER_NAME,
     StackError,
     load_stack,
     plan_stack,
 )
-from slipguard.messages import encode
-from slipguard.ops import absolute_key, describe, format_status
+from slipguard.testing.heartbeat import rest_frame
+from slipguard.tools.status import absolute_key, describe, format_status
 
+pytestmark = pytest.mark.stack
 WAIT_S = 40.0  # generous: the machine is shared; no test asserts a duration
 PY = sys.executable
 
@@ -43,7 +44,7 @@ def heartbeat_rows(names: list[str], rate: int = 50) -> list[str]:
         rows += [
             "[[service]]",
             f'name = "{n}"',
-            f'args = ["-m", "slipguard.bus.heartbeat", "--rate", "{rate}"]',
+            f'args = ["-m", "slipguard.testing.heartbeat", "--rate", "{rate}"]',
         ]
     return rows
 

@@ -1,4 +1,4 @@
-"""Wire messages: round trips and strict rejection of bad payloads (DESIGN §4)."""
+"""Wire messages: round trips and strict rejection of bad payloads (docs/design.md §4)."""
 
 import contextlib
 import math

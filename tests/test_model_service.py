@@ -19,11 +19,21 @@ from slipguard import cli
 from slipguard.bus import BusConfig, Keys, ServiceShell, endpoint, free_ports
 from slipguard.bus.health import Health
 from slipguard.bus.shell import QueryRequest
-from slipguard.collect import collect
-from slipguard.config import QUICK_COLLECT
-from slipguard.features import make_feature
+from slipguard.errors import UserError
 from slipguard.messages import BioTacFrame, ModelSwap, SensorBaseline, decode, encode
-from slipguard.models_cli import (
+from slipguard.predictor.core import PredictorCore
+from slipguard.predictor.model_service import ModelQueryError, ModelService, encode_cards
+from slipguard.predictor.models import Registry, encode_card
+from slipguard.predictor.runtime import SlipModel
+from slipguard.predictor.training.export import (
+    ModelJob,
+    TrainingData,
+    export_fitted,
+    fit_job,
+    model_name,
+)
+from slipguard.tactile.features import make_feature
+from slipguard.tools.models import (
     ModelQueryFailed,
     add_subcommand,
     decode_cards,
@@ -34,23 +44,16 @@ from slipguard.models_cli import (
     rollback_model,
     swap_model,
 )
-from slipguard.ops import tool_session
-from slipguard.predictor.core import PredictorCore
-from slipguard.predictor.export import ModelJob, TrainingData, export_fitted, fit_job, model_name
-from slipguard.predictor.model_service import ModelQueryError, ModelService, encode_cards
-from slipguard.predictor.models import Registry, encode_card
-from slipguard.predictor.runtime import SlipModel
+from slipguard.tools.status import tool_session
 
 FOREST = {"n_estimators": 10, "max_leaf_nodes": 64}
 TIMEOUT = 20.0  # generous: the machine is shared; no test asserts a duration
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
+def models(quick_dataset):
     """Cards and ONNX bytes: a and b (two fits of one name), single (another feature and name)."""
-    out = tmp_path_factory.mktemp("quick")
-    collect(out, seed=3, config=QUICK_COLLECT, workers=2, progress=False)
-    data = TrainingData(out)
+    data = TrainingData(quick_dataset)
     made = {}
     for key, feature, tau, seed in [("a", "delta", 5, 0), ("b", "delta", 5, 1),
                                     ("single", "single", 10, 0)]:  # fmt: skip
@@ -344,8 +347,7 @@ def test_the_models_command_lists_swaps_inspects_and_rolls_back(
     assert card_a.onnx_sha256[:12] in capsys.readouterr().out
     assert served_sha(predictor.core, card_a.name) == card_a.onnx_sha256
 
-    # through `slipguard` itself, as the lead wires it: a refusal is one line, exit code 2
-    monkeypatch.setitem(cli.EXTERNAL, "models", "slipguard.models_cli")
+    # through `slipguard` itself: a refusal is one line, exit code 2
     broken = tmp_path / "broken.onnx"
     broken.write_bytes(made["b"][1][:100])
     card_file = tmp_path / "card.json"
@@ -359,11 +361,11 @@ def test_the_models_command_lists_swaps_inspects_and_rolls_back(
 
 
 def test_swap_arguments_are_a_directory_or_both_files(tmp_path):
-    with pytest.raises(ValueError, match="model directory, or both"):
+    with pytest.raises(UserError, match="model directory, or both"):
         read_model_files(None, tmp_path / "card.json", None)
-    with pytest.raises(ValueError, match="model directory, or both"):
+    with pytest.raises(UserError, match="model directory, or both"):
         read_model_files(tmp_path, tmp_path / "card.json", tmp_path / "m.onnx")
-    with pytest.raises(OSError, match="card.json: cannot read"):
+    with pytest.raises(UserError, match="card.json: cannot read"):
         read_model_files(tmp_path)
 
 

@@ -10,12 +10,21 @@ import pytest
 from sklearn.metrics import f1_score
 
 from slipguard import cli
-from slipguard.collect import collect
-from slipguard.config import QUICK_COLLECT, ConfigError
-from slipguard.features import make_feature
-from slipguard.predictor import train
+from slipguard.config.files import ConfigError
 from slipguard.predictor.classifiers import make_classifier
-from slipguard.predictor.export import (
+from slipguard.predictor.models import (
+    CARD_FILE,
+    MODEL_FILE,
+    ModelCardError,
+    Registry,
+    RegistryError,
+    decode_card,
+    encode_card,
+    read_card,
+)
+from slipguard.predictor.runtime import load_model
+from slipguard.predictor.training import train
+from slipguard.predictor.training.export import (
     LABEL_AGREEMENT_MIN,
     PROB_TOL,
     ModelJob,
@@ -28,26 +37,14 @@ from slipguard.predictor.export import (
     onnx_predict,
     to_onnx,
 )
-from slipguard.predictor.models import (
-    CARD_FILE,
-    MODEL_FILE,
-    ModelCardError,
-    Registry,
-    RegistryError,
-    decode_card,
-    encode_card,
-    read_card,
-)
-from slipguard.predictor.runtime import load_model
+from slipguard.tactile.features import make_feature
 
 SMALL_FOREST = {"n_estimators": 15, "max_leaf_nodes": 64}
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory) -> TrainingData:
-    out = tmp_path_factory.mktemp("quick")
-    collect(out, seed=0, config=QUICK_COLLECT, workers=2, progress=False)
-    return TrainingData(out)
+def data(quick_dataset) -> TrainingData:
+    return TrainingData(quick_dataset)
 
 
 @pytest.fixture(scope="module")
@@ -225,10 +222,6 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _wired() -> bool:
-    return "train" in cli.build_parser()._subparsers._group_actions[0].choices
-
-
 def test_train_command_trains_an_s3_config_into_the_registry(data, tmp_path):
     config = tmp_path / "train.toml"
     config.write_text(
@@ -268,12 +261,7 @@ def test_train_command_with_a_bad_config_key_is_a_one_line_error(data, tmp_path,
         "--config",
         str(config),
     ]
-    if _wired():
-        assert cli.main(argv) == 2
-        err = capsys.readouterr().err.strip()
-        assert "\n" not in err and "horizon" in err and err.startswith("slipguard train: error")
-    else:  # until the lead wires the command: the error main() turns into exit 2
-        with pytest.raises(ConfigError, match="horizon") as err:
-            train.run(_parser().parse_args(argv))
-        assert isinstance(err.value, cli.USER_ERRORS) and "\n" not in str(err.value)
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "horizon" in err and err.startswith("slipguard train: error")
     assert not (tmp_path / "r").exists()

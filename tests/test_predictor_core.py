@@ -6,12 +6,8 @@ import numpy as np
 import pytest
 from msgspec.structs import replace
 
-from slipguard.collect import collect
-from slipguard.config import QUICK_COLLECT
-from slipguard.features import make_feature
 from slipguard.messages import BioTacFrame, SensorBaseline
 from slipguard.predictor.core import PredictorCore
-from slipguard.predictor.export import ModelJob, TrainingData, export_fitted, fit_job, model_name
 from slipguard.predictor.models import (
     ModelError,
     ModelFormatError,
@@ -21,15 +17,21 @@ from slipguard.predictor.models import (
     encode_card,
 )
 from slipguard.predictor.runtime import SlipModel, load_model
+from slipguard.predictor.training.export import (
+    ModelJob,
+    TrainingData,
+    export_fitted,
+    fit_job,
+    model_name,
+)
+from slipguard.tactile.features import make_feature
 
 FOREST = {"n_estimators": 10, "max_leaf_nodes": 64}
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory):
-    out = tmp_path_factory.mktemp("quick")
-    collect(out, seed=2, config=QUICK_COLLECT, workers=2, progress=False)
-    data = TrainingData(out)
+def setup(quick_dataset, tmp_path_factory):
+    data = TrainingData(quick_dataset)
     registry = Registry(tmp_path_factory.mktemp("registry"))
     names = {}
     for key, feature, tau, seed in [("a", "delta", 5, 0), ("b", "delta", 5, 1),

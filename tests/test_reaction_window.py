@@ -7,14 +7,14 @@ import sys
 
 import numpy as np
 
-from slipguard.experiment import PlaneCampaign, ResultStore, plane_trials
-from slipguard.reaction_window import (
+from slipguard.experiments.campaigns import PlaneCampaign, ResultStore, plane_trials
+from slipguard.experiments.report import window_why
+from slipguard.experiments.window import (
     WindowCampaign,
     run_window_trial,
     window_table,
     window_trials,
 )
-from slipguard.report_cli import window_why
 
 BOX = WindowCampaign(objects=["box"], delays=[1, 20], trials=1, trial_max_s=1.5)
 

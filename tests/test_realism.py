@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slipguard import dataset
 from slipguard.constants import (
     FRAME_DT,
     LABEL_NO_CONTACT,
@@ -20,7 +19,7 @@ from slipguard.constants import (
     N_ELECTRODES,
     PAC_PER_FRAME,
 )
-from slipguard.paths import real_data_dir
+from slipguard.data import dataset
 from slipguard.sensor import importers as im
 from slipguard.sensor import realism as rz
 
@@ -102,11 +101,8 @@ EXPECTED = {
 
 
 @pytest.fixture(scope="module")
-def real() -> list[dataset.Trial]:
-    root = real_data_dir()
-    if not root.is_dir():
-        pytest.fail(f"real BioTac recordings not found at {root}: set $SLIPGUARD_REAL_DATA")
-    return im.import_real(root)
+def real(real_root: Path) -> list[dataset.Trial]:
+    return im.import_real(real_root)
 
 
 def test_expected_covers_every_statistic() -> None:

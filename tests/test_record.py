@@ -21,6 +21,7 @@ from mcap.reader import make_reader
 from slipguard.bus import Health, KeyExprError, Keys, endpoint, free_ports, zenoh_config
 from slipguard.bus.health import KeyCounters
 from slipguard.bus.keys import STREAM_TYPES, resolve_type
+from slipguard.data.mcap import MAGIC, McapFileError, McapSink, RecordError, json_schema, read_mcap
 from slipguard.messages import (
     ArmState,
     BioTacFrame,
@@ -32,17 +33,8 @@ from slipguard.messages import (
     VelocityCommand,
     encode,
 )
-from slipguard.record import (
-    MAGIC,
-    McapFileError,
-    McapSink,
-    Recorder,
-    RecordError,
-    json_schema,
-    main,
-    read_mcap,
-)
 from slipguard.sensor.replay import open_replay
+from slipguard.tools.record import Recorder, main
 
 WAIT_S = 30.0  # generous: the machine is shared and slow; no test asserts a duration
 PREFIX = "slipguard/rec"
@@ -223,8 +215,8 @@ def test_malformed_and_unknown_payloads_are_counted_never_written(tmp_path):
 
 # -- a recorder process: SIGKILL leaves a readable file, SIGTERM/SIGINT finish it ------------
 def start_recorder(out: Path, ep: str, *keys: str) -> tuple[subprocess.Popen, queue.Queue]:
-    """`python -m slipguard.record` dialling `ep`; returns it and a queue of its stderr lines."""
-    cmd = [sys.executable, "-m", "slipguard.record", "--out", str(out), "--connect", ep]
+    """`python -m slipguard.tools.record` dialling `ep`; returns it and its stderr lines."""
+    cmd = [sys.executable, "-m", "slipguard.tools.record", "--out", str(out), "--connect", ep]
     cmd += ["--mode", "peer", "--prefix", PREFIX, *(a for k in keys for a in ("--key", k))]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue = queue.Queue()

@@ -14,13 +14,10 @@ import numpy as np
 import pytest
 
 from slipguard.bus import Keys
-from slipguard.collect import collect
-from slipguard.config import QUICK_COLLECT
 from slipguard.constants import ADC_MAX, N_ELECTRODES, PAC_PER_FRAME
-from slipguard.dataset import load_dataset, read_manifest
+from slipguard.data.dataset import load_dataset, read_manifest
+from slipguard.data.mcap import McapSink
 from slipguard.messages import ArmState, BioTacFrame, encode
-from slipguard.paths import real_data_dir
-from slipguard.record import McapSink
 from slipguard.sensor import importers as im
 from slipguard.sensor.replay import FRAME_PERIOD_NS, ReplayError, open_replay, to_counts
 
@@ -29,18 +26,14 @@ FEW = 5  # frames compared against the raw real files
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("quick")
-    collect(out, seed=0, config=QUICK_COLLECT, workers=2, progress=False)
-    return out
+def quick(quick_dataset) -> Path:
+    return quick_dataset
 
 
 @pytest.fixture(scope="module")
-def real() -> Path:
-    path = real_data_dir()
-    if not (path / im.PENN_DIR).is_dir() or not (path / im.SLIDE_DIR).is_dir():
-        pytest.fail(f"real BioTac recordings not found at {path}: set $SLIPGUARD_REAL_DATA")
-    return path
+def real(real_root: Path) -> Path:
+    assert (real_root / im.PENN_DIR).is_dir() and (real_root / im.SLIDE_DIR).is_dir(), real_root
+    return real_root
 
 
 def frames_of(source, n: int | None = None) -> list[BioTacFrame]:

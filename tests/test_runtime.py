@@ -8,18 +8,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from slipguard.collect import collect
-from slipguard.config import QUICK_COLLECT
-from slipguard.features import make_feature
 from slipguard.predictor.classifiers import make_classifier
-from slipguard.predictor.export import (
-    ModelJob,
-    TrainingData,
-    export_fitted,
-    fit_job,
-    forest_onnx,
-    model_name,
-)
 from slipguard.predictor.models import (
     CARD_FILE,
     MODEL_FILE,
@@ -34,17 +23,24 @@ from slipguard.predictor.models import (
     sha256_hex,
 )
 from slipguard.predictor.runtime import StreamingPredictor, load_model, load_registry
+from slipguard.predictor.training.export import (
+    ModelJob,
+    TrainingData,
+    export_fitted,
+    fit_job,
+    forest_onnx,
+    model_name,
+)
+from slipguard.tactile.features import make_feature
 
 FOREST = {"n_estimators": 20, "max_leaf_nodes": 128}
 
 
 @pytest.fixture(scope="module")
-def served(tmp_path_factory):
+def served(quick_dataset, tmp_path_factory):
     """A registry with delta forests at tau 5 and 10, a complex_delta forest and the spectral
     classifier, plus their fitted scikit-learn estimators."""
-    out = tmp_path_factory.mktemp("quick")
-    collect(out, seed=1, config=QUICK_COLLECT, workers=2, progress=False)
-    data = TrainingData(out)
+    data = TrainingData(quick_dataset)
     registry = Registry(tmp_path_factory.mktemp("registry"))
     spectral = make_classifier("spectral").feature()
     specs = [
@@ -275,7 +271,7 @@ def test_non_finite_test_inference_is_rejected(model_copy):
 
 
 def test_bench_predict_compares_the_same_forests_on_the_same_frames(served):
-    from slipguard.predictor.bench import bench_predict, predict_markdown
+    from slipguard.experiments.bench import bench_predict, predict_markdown
 
     data = served[0]
     bench = bench_predict(
@@ -295,7 +291,7 @@ def test_bench_predict_compares_the_same_forests_on_the_same_frames(served):
 
 
 def test_forest_size_table_has_a_row_per_setting_and_tree_count(served):
-    from slipguard.predictor.bench import forest_size_markdown, forest_size_rows
+    from slipguard.experiments.bench import forest_size_markdown, forest_size_rows
 
     data = served[0]
     grid = ({}, {"max_leaf_nodes": 8})

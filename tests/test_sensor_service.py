@@ -20,14 +20,14 @@ import pytest
 import zenoh
 
 from slipguard.bus import Keys, endpoint, free_ports, zenoh_config
-from slipguard.collect import collect
-from slipguard.config import CollectConfig
-from slipguard.dataset import Trial, load_dataset
+from slipguard.config.files import CollectConfig
+from slipguard.data.dataset import Trial, load_dataset
+from slipguard.data.mcap import McapSink, read_mcap
+from slipguard.experiments.collect import collect
 from slipguard.messages import BioTacFrame, SensorBaseline, decode, encode
-from slipguard.paths import real_data_dir
-from slipguard.record import McapSink, Recorder, read_mcap
 from slipguard.sensor import importers
 from slipguard.sensor.replay import FRAME_PERIOD_NS, open_replay
+from slipguard.tools.record import Recorder
 
 WAIT_S = 30.0  # generous: the machine is shared and slow; nothing asserts a duration
 FINGER = "index"  # the default finger chunk
@@ -196,11 +196,10 @@ def test_looping_replay_repeats_the_trial_and_keeps_one_baseline_it_answers(data
 
 # -- 2. the real recordings at 100 Hz ---------------------------------------------------------
 @pytest.fixture(scope="module")
-def slide_file() -> Path:
+def slide_file(real_root: Path) -> Path:
     """A short biotac-slide sample (~600 frames, tared counts) of the real recordings."""
-    files = sorted((real_data_dir() / importers.SLIDE_DIR).glob("*/*_bio.csv"))
-    if not files:
-        pytest.fail(f"no biotac-slide *_bio.csv under {real_data_dir()}: set $SLIPGUARD_REAL_DATA")
+    files = sorted((real_root / importers.SLIDE_DIR).glob("*/*_bio.csv"))
+    assert files, f"no biotac-slide *_bio.csv under {real_root}"
     return files[0]
 
 

@@ -12,9 +12,9 @@ from sklearn.exceptions import NotFittedError
 from sklearn.metrics import f1_score
 
 from slipguard.constants import FEATURE_SIZE, PAC_HZ, PAC_PER_FRAME, X_PAC
-from slipguard.features import make_feature
 from slipguard.predictor.spectral import SpectralSlipClassifier, best_f1_threshold
-from slipguard.spectral import BandFilter
+from slipguard.tactile.features import make_feature
+from slipguard.tactile.pac_spectrum import BandFilter
 
 
 def frames_with_pac(pac_stream: np.ndarray, offset: float = 300.0) -> np.ndarray:

@@ -8,23 +8,25 @@ import time
 import pytest
 import zenoh
 from msgspec.structs import replace
-from stackutil import FOLLOWED, by_seq, make_registry, running_stack, without_latency
+from stackutil import FOLLOWED, by_seq, running_stack, without_latency
 
 from slipguard.constants import NOVEL_OBJECT
-from slipguard.driver import TrialError
-from slipguard.features import make_feature
 from slipguard.messages import ModelSwap, SlipPrediction, decode, encode
 from slipguard.predictor.core import PredictorCore
-from slipguard.predictor.export import ModelJob, TrainingData, export_fitted, fit_job
 from slipguard.predictor.models import encode_card
 from slipguard.predictor.runtime import load_registry
-from slipguard.runner import run_trial
+from slipguard.predictor.training.export import ModelJob, TrainingData, export_fitted, fit_job
+from slipguard.stack.driver import TrialError
+from slipguard.stack.runner import run_trial
+from slipguard.tactile.features import make_feature
 from slipguard.trials import partner_trial, plane_trial
+
+pytestmark = pytest.mark.stack
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory):
-    return make_registry(tmp_path_factory.mktemp("stack"))
+def models(quick_dataset, quick_registry):
+    return quick_dataset, quick_registry
 
 
 def in_process(spec, registry):

@@ -22,7 +22,7 @@ import msgspec
 import numpy as np
 import pytest
 import zenoh
-from stackutil import DETECTOR, FOLLOWED, RunningStack, make_registry, running_stack
+from stackutil import DETECTOR, FOLLOWED, RunningStack, running_stack
 
 from slipguard.bus.health import Health
 from slipguard.constants import FEATURE_SIZE, N_ELECTRODES, PAC_PER_FRAME, SUBSTEPS
@@ -42,14 +42,16 @@ from slipguard.messages import (
 )
 from slipguard.trials import plane_trial
 
+pytestmark = pytest.mark.stack
+
 FINGER = "index"
 WAIT_S = 30.0  # generous upper bound of every wait-until (never a timed assertion)
 RESUMED_MODES = ("exit", "stabilize")  # the controller's modes once in contact (not safe)
 
 
 @pytest.fixture(scope="module")
-def registry(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return make_registry(tmp_path_factory.mktemp("faults"))[1]
+def registry(quick_registry):
+    return quick_registry
 
 
 # --- helpers ------------------------------------------------------------------------------------
@@ -177,6 +179,7 @@ def trial_outcome(thread: threading.Thread, out: dict, timeout: float) -> TrialR
 
 
 # --- 1. real time: kill -> safe within 50 ms, restart -> the loop resumes ----------------------
+@pytest.mark.realtime
 def test_killed_predictor_puts_realtime_controller_in_safe_mode_and_restart_resumes(
     registry: Path, tmp_path: Path
 ) -> None:
@@ -488,6 +491,7 @@ def swap_garbage(rng: np.random.Generator, registry: Path) -> list[bytes | None]
 QUIET_AFTER_S = 0.5  # > 10x the real-time stale_ms (30 ms) + tick: a false alarm would be out
 
 
+@pytest.mark.realtime
 def test_a_trial_ending_on_max_frames_does_not_send_the_controller_into_safe_mode(
     registry: Path,
 ) -> None:

@@ -15,13 +15,15 @@ import threading
 import time
 
 import pytest
-from stackutil import FOLLOWED, RunningStack, make_registry, running_stack
+from stackutil import FOLLOWED, RunningStack, running_stack
 
 from slipguard.bus.health import Health
 from slipguard.constants import FRAME_HZ
+from slipguard.data.trace import Trace
 from slipguard.messages import BioTacFrame, decode
-from slipguard.runner import Trace
 from slipguard.trials import plane_trial
+
+pytestmark = [pytest.mark.stack, pytest.mark.realtime]
 
 FINGER = "index"
 REST = 20
@@ -31,8 +33,8 @@ WAIT_S = 60.0  # generous bound of a wait-until (never a timed assertion)
 
 
 @pytest.fixture(scope="module")
-def registry(tmp_path_factory: pytest.TempPathFactory):
-    return make_registry(tmp_path_factory.mktemp("realtime"))[1]
+def registry(quick_registry):
+    return quick_registry
 
 
 def health(stack: RunningStack, name: str) -> Health:

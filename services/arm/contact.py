@@ -5,7 +5,7 @@ between it and a fixed (or squeezed) object pybullet's rigid friction rows are s
 indeterminate; the solver leaves them near the cone (|Ft| ~ mu Fn with nothing moving, even
 when pressing straight down). Real fingertips resolve this by compliance: the skin shears.
 So the tip has lateralFriction 0 in pybullet and `SkinFriction` applies the friction as an
-elastic-plastic bristle (Dahl/LuGre-style; DESIGN §6 Coulomb, the skin's tangential
+elastic-plastic bristle (Dahl/LuGre-style; docs/design.md §6 Coulomb, the skin's tangential
 compliance): while the skin sticks its shear d grows with the relative motion and carries
 |Ft| = k_t |d| <= mu Fn; at the cone the skin slides. The forces are applied explicitly, one
 1/2200 s substep after they are computed, to the tip and (equal and opposite) to the body.

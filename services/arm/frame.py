@@ -1,4 +1,4 @@
-"""Collect the 22 substeps of one 10 ms frame into the wire messages (DESIGN §4-5)."""
+"""Collect the 22 substeps of one 10 ms frame into the wire messages (docs/design.md §4-5)."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ pybullet 3.2.7 `calculateInverseKinematics(..., currentPositions=...)` ignores t
 `currentPositions` it starts from the body's joint state, which `resetJointState` cannot set
 mid-simulation without zeroing velocities. So the solver owns a second DIRECT client holding
 only the arm, sets the seed there and runs plain (no null-space) IK, which converges
-(DESIGN §5: null-space IK leaves mm errors).
+(docs/design.md §5: null-space IK leaves mm errors).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Each object has a shape made of one primitive, a realistic mass (so that pinning it against a
 wall needs about 0.2-5 N, paper §3.6), a Coulomb coefficient mu against the BioTac skin, a
 contact stiffness (soft ball and cups, hard box and stick), a texture wavelength and roughness
-for the vibration model, and a thermal effusivity for Tdc/Tac (DESIGN §5-6). Effusivities,
+for the vibration model, and a thermal effusivity for Tdc/Tac (docs/design.md §5-6). Effusivities,
 W s^0.5 m^-2 K^-1: rubber ~700, plastic ~500, wood/cardboard ~400, steel ~10000.
 """
 
@@ -12,19 +12,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from slipguard.constants import NOVEL_OBJECT
+from slipguard.errors import UserError
 from slipguard.messages import Material
 
 TIP_FRICTION = 1.0  # pybullet multiplies frictions: the object's own value is the contact's mu
-SHAPES = ("sphere", "box", "cylinder", "capsule", "plane")
 
 
-class ObjectError(ValueError):
+class ObjectError(UserError, ValueError):
     """An unknown object name or an inconsistent object specification."""
 
 
 @dataclass(frozen=True)
 class ObjectSpec:
-    """One object: primitive shape and size, mass, and the surface facts of DESIGN §6.
+    """One object: primitive shape and size, mass, and the surface facts of docs/design.md §6.
 
     `size` by shape: sphere (radius,); box (x, y, z) full edges, z up on the table; cylinder
     (radius, height), upright; capsule (radius, cylinder length), lying along the world y axis.
@@ -126,7 +126,7 @@ def get_spec(name: str) -> ObjectSpec:
 
 
 def material(spec: ObjectSpec) -> Material:
-    """The wire `Material` of an object or surface touched by the BioTac (DESIGN §6)."""
+    """The wire `Material` of an object or surface touched by the BioTac (docs/design.md §6)."""
     return Material(
         name=spec.name,
         friction=spec.friction * TIP_FRICTION,

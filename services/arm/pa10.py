@@ -1,10 +1,11 @@
-"""The Mitsubishi PA-10 7-DOF arm with a BioTac fingertip, from its DH table (DESIGN §5).
+"""The Mitsubishi PA-10 7-DOF arm with a BioTac fingertip, from its DH table (docs/design.md §5).
 
 The URDF is generated from primitives (cylinders, spheres, a capsule), no meshes. URDF link i
 (pybullet joint index i-1) is DH frame i-1 turned by q_i about its z axis; the fixed part
 Tz(d_i) Rx(alpha_i) of the standard DH transform becomes the origin of the next joint. A short
 mount on the flange carries the fingertip link, whose frame IS the BioTac sensor frame: +x
-toward the tip, pad on -z, the centre of the tip cap at the origin (constants.py, DESIGN §6).
+toward the tip, pad on -z, the centre of the tip cap at the origin (constants.py,
+docs/design.md §6).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 
 from slipguard.constants import TIP_CYLINDER_M, TIP_RADIUS_M
 
-# Standard DH of the PA-10 (ARTE robots/MITSUBISHI/PA-10_7DOF; DESIGN §5), a = 0,
+# Standard DH of the PA-10 (ARTE robots/MITSUBISHI/PA-10_7DOF; docs/design.md §5), a = 0,
 # theta = q + DH_THETA_OFFSET. With these alphas and theta2 = q2 the upper arm hangs down at
 # q = 0 and the S2 limit (91 deg) would keep it below the shoulder; ARTE adds pi/2 (zero pose
 # horizontal). The offset pi makes q = 0 the upright pose of the real arm and of pa10_moveit,
@@ -124,7 +125,7 @@ def _link_xml(name: str, mass: float, geom: str, z0: float, length: float, r: fl
 
 
 def _tip_xml() -> str:
-    """The BioTac link: a capsule along sensor +x, tip-cap centre at the origin (DESIGN §6).
+    """The BioTac link: a capsule along sensor +x, tip-cap centre at the origin (docs/design.md §6).
 
     Its inertial frame is the link frame, so pybullet's link position, velocity and IK target
     all refer to the sensor frame itself.

@@ -43,6 +43,7 @@ from slipguard.arm.objects import ObjectSpec, get_spec
 from slipguard.arm.pa10 import TIP_LINK
 from slipguard.arm.world import PIN_PASSES, SETTLE_STEPS, World
 from slipguard.constants import FRAME_DT, NOVEL_OBJECT, REST_FRAMES, SUBSTEPS, TIP_STIFFNESS_N_PER_M
+from slipguard.errors import UserError
 from slipguard.messages import ArmState, ContactState
 
 GRAVITY = 9.81
@@ -58,6 +59,7 @@ FINGER = ObjectSpec(
     "partner_finger", "capsule", (0.008, 0.016), 0.015, 1.0, 2000.0, 1.0, 0.45e-3, 0.30,
     1100.0, "human index fingertip (the experimenter's, §3.7)",
 )  # fmt: skip
+
 # The hand behind it: endpoint stiffness of a finger holding a light object is of order
 # 0.1-1 N/mm (Hajian & Howe 1997; Milner & Franklin 1998), damping a few N s/m: with the 15 g
 # fingertip this is a ~40 Hz, ~0.5-damped spring, explicit-Euler stable at 2.2 kHz.
@@ -77,7 +79,7 @@ TIP_CLEARANCE_M = 0.03  # the robot pad's distance from the object during the re
 LOST_FRAMES = 5  # 50 ms without both contacts = escaped (free fall covers 12 mm in 50 ms)
 
 
-class PartnerError(ValueError):
+class PartnerError(UserError, ValueError):
     """Bad partner-scenario parameters."""
 
 

@@ -23,7 +23,10 @@ import time
 import msgspec
 import numpy as np
 
+from slipguard.arm.factory import arm_core, trial_end, trial_result
+from slipguard.bus.service_main import add_service_parser, run_service, service_main, stack_config
 from slipguard.bus.shell import QueryRequest, ServiceShell
+from slipguard.config.stack import StackConfig
 from slipguard.constants import FRAME_DT
 from slipguard.messages import (
     ArmState,
@@ -32,10 +35,6 @@ from slipguard.messages import (
     VelocityCommand,
     decode,
 )
-from slipguard.runner import trial_end, trial_result
-from slipguard.service import add_service_parser, run_service, service_main, stack_config
-from slipguard.stack_config import StackConfig
-from slipguard.trials import arm_core
 
 log = logging.getLogger("slipguard.arm")
 ZERO = VelocityCommand(seq=0, stamp_ns=0, linear=[0.0, 0.0, 0.0], mode="hold")

@@ -1,6 +1,6 @@
 """The simulated rig: PA-10 + BioTac, one object, a table or a wall; one pybullet world each.
 
-One 10 ms frame = 22 physics steps of 1/2200 s (DESIGN §5). The task-space velocity command
+One 10 ms frame = 22 physics steps of 1/2200 s (docs/design.md §5). The task-space velocity command
 is integrated into a target fingertip pose, plain IK turns it into joint targets, and strong
 position-controlled motors follow the targets interpolated over the substeps (with velocity
 feed-forward). After every physics step the fingertip contact is read back in the sensor
@@ -25,6 +25,7 @@ from slipguard.arm.ik import IkSolver, load_arm
 from slipguard.arm.objects import TABLE, TIP_FRICTION, WALL, ObjectSpec, get_spec, material
 from slipguard.arm.pa10 import N_JOINTS, TIP_LINK
 from slipguard.constants import FRAME_DT, PHYSICS_DT, SUBSTEPS, TIP_STIFFNESS_N_PER_M
+from slipguard.errors import UserError
 from slipguard.geometry import quat_from_rotvec, quat_multiply
 from slipguard.messages import ArmState, ContactState
 
@@ -42,7 +43,7 @@ _POSITION_GAINS = [MOTOR_POSITION_GAIN] * N_JOINTS
 _VELOCITY_GAINS = [1.0] * N_JOINTS
 
 
-class WorldError(ValueError):
+class WorldError(UserError, ValueError):
     """Bad use of a World: unknown scene, malformed command or pose, closed world."""
 
 
@@ -66,7 +67,7 @@ def _series(k1: float, k2: float) -> float:
 
 
 class World:
-    """One pybullet DIRECT world: the arm, the scene and one object (DESIGN §5).
+    """One pybullet DIRECT world: the arm, the scene and one object (docs/design.md §5).
 
     scene "table" (§3.2): the object rests on the table, fixed to it (default) or free.
     scene "plane" (§3.6): a free object against a vertical wall; `pin()` starts it pinned

@@ -12,8 +12,6 @@ import numpy as np
 
 from slipguard.constants import ELECTRODE_NORMALS
 
-PAD_NORMAL = np.array([0.0, 0.0, -1.0])  # sensor frame: the pad faces -z (DESIGN §6)
-
 
 def electrode_responses(electrodes: np.ndarray, baseline: np.ndarray) -> np.ndarray:
     """Per-electrode response (counts, >= 0) to skin compression; works on (..., 19)."""

@@ -21,8 +21,12 @@ import logging
 import time
 from dataclasses import dataclass, field
 
+from slipguard.bus.service_main import add_service_parser, run_service, service_main, stack_config
 from slipguard.bus.shell import QueryRequest, ServiceShell
+from slipguard.config.stack import StackConfig, inbox_capacity
+from slipguard.controller.factory import controller_core
 from slipguard.controller.stabilize import Stabilizer, idle_command
+from slipguard.data.trace import Trace
 from slipguard.messages import (
     ArmState,
     BioTacFrame,
@@ -34,10 +38,6 @@ from slipguard.messages import (
     VelocityCommand,
     decode,
 )
-from slipguard.runner import Trace
-from slipguard.service import add_service_parser, run_service, service_main, stack_config
-from slipguard.stack_config import StackConfig, inbox_capacity
-from slipguard.trials import controller_core
 
 log = logging.getLogger("slipguard.controller")
 MAX_PUT_OFF = 64  # real time: inputs taken in at most before answering (a backlog's worth)
@@ -204,9 +204,7 @@ class ControllerService:
         """Answer every frame whose inputs are complete, in seq order. Real time: only the
         newest complete frame matters, so frames before it are given up (counted superseded)."""
         j = self.join
-        if self.realtime and self._put_off():
-            return
-        while self.ctl is not None:
+        while self.ctl is not None and not (self.realtime and self._put_off()):
             if self.realtime:
                 self._skip_to_newest()
             seq = j.next_seq
@@ -215,7 +213,7 @@ class ControllerService:
                 break
             self._answer(seq, arm, item, j.preds.get(seq))
         if self.ctl is not None and not any(self._awaits(s) for s in j.frames):
-            self.ctl.nothing_awaited()  # e.g. the trial's last frame is answered
+            self.ctl.nothing_awaited()  # every prediction due is in (or the trial's frames ended)
 
     def _put_off(self) -> bool:
         """Real time: take in what is already waiting before answering (it may complete a newer

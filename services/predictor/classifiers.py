@@ -18,6 +18,7 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC, LinearSVC
 
+from slipguard.errors import UserError
 from slipguard.predictor.spectral import SpectralSlipClassifier
 
 CLASSIFIERS = ("forest", "svm", "spectral")
@@ -36,7 +37,7 @@ FOREST_DEFAULTS: dict[str, Any] = {
 SVM_DEFAULTS: dict[str, Any] = {"kernel": "linear", "C": 1.0}
 
 
-class ClassifierError(ValueError):
+class ClassifierError(UserError, ValueError):
     """An unknown classifier or parameter."""
 
 

@@ -1,4 +1,4 @@
-"""The predictor's model queryables: list, inspect, swap and roll back served models (DESIGN §4).
+"""The predictor's model queryables: list, inspect, swap, roll back (docs/design.md §4).
 
 Keys (notes/stack.md, "Models queryable"):
 
@@ -25,6 +25,7 @@ import msgspec
 
 from slipguard.bus.keys import Keys
 from slipguard.bus.shell import QueryRequest
+from slipguard.errors import UserError
 from slipguard.messages import MessageError, ModelSwap, decode
 from slipguard.predictor.models import (
     ModelCard,
@@ -45,7 +46,7 @@ MODEL_OPS = ("inspect", "swap", "rollback")
 SHA_SHOWN = 12  # hex digits of a sha256 in log lines (and the CLI's tables)
 
 
-class ModelQueryError(ValueError):
+class ModelQueryError(UserError, ValueError):
     """A models query that cannot be answered: bad key, unknown op or parameter, a payload where
     none belongs, or a swapped card naming another model than the key."""
 

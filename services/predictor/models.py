@@ -14,7 +14,7 @@ Model names are `<feature>-<classifier>-t<tau, 2 digits>-<strategy>[-<object>]` 
 object or the S3 held-out object. A model is written into a hidden temporary directory and
 renamed into place, so a reader (the predictor service hot-swapping) never sees half a model.
 The card records what the runtime needs to rebuild the feature exactly (name, version,
-params; `slipguard.features.feature_from_card`) and what a person needs to trust the model:
+params; `slipguard.tactile.features.feature_from_card`) and what a person needs to trust the model:
 horizon (frames and ms, 100 Hz), classifier and parameters, training objects and strategy
 (§3.4), test F-score on the fixed test split (`frames.py`), ONNX parity against scikit-learn
 and the sha256 of the ONNX bytes.
@@ -34,6 +34,7 @@ import msgspec
 from msgspec import Meta
 
 from slipguard.constants import FRAME_DT
+from slipguard.errors import UserError
 
 CARD_FORMAT = 1
 MODEL_FILE = "model.onnx"
@@ -47,7 +48,7 @@ Unit = Annotated[float, Meta(ge=0.0, le=1.0)]
 Count = Annotated[int, Meta(ge=0)]
 
 
-class ModelError(ValueError):
+class ModelError(UserError, ValueError):
     """Base of every model and registry error (a ValueError: the CLI prints it on one line)."""
 
 
@@ -85,7 +86,7 @@ class FeatureCard(_Strict):
 
 
 class HorizonCard(_Strict):
-    """Prediction horizon tau_f: c_{t+tau_f} is predicted (0 = detection; DESIGN §7)."""
+    """Prediction horizon tau_f: c_{t+tau_f} is predicted (0 = detection; docs/design.md §7)."""
 
     frames: Count
     ms: Annotated[float, Meta(ge=0.0)]
@@ -133,9 +134,9 @@ class TrainingCard(_Strict):
 class ScoreCard(_Strict):
     """Slip-class scores of the exported (ONNX) model on the fixed test split."""
 
-    f1: Unit
-    precision: Unit
-    recall: Unit
+    f1: Unit | None  # None: undefined (no slip frame among the test frames)
+    precision: Unit | None
+    recall: Unit | None
     n_frames: Count
     objects: list[str]
 

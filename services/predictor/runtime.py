@@ -25,7 +25,6 @@ import numpy as np
 import onnxruntime as ort
 
 from slipguard.constants import FEATURE_SIZE
-from slipguard.features import Feature, FeatureError, Streamer, feature_from_card
 from slipguard.predictor.models import (
     CARD_FILE,
     LABEL_OUTPUT,
@@ -41,6 +40,7 @@ from slipguard.predictor.models import (
     decode_card,
     sha256_hex,
 )
+from slipguard.tactile.features import Feature, FeatureError, Streamer, feature_from_card
 
 
 def session_options() -> ort.SessionOptions:

@@ -20,13 +20,13 @@ from pathlib import Path
 
 from msgspec.structs import replace
 
+from slipguard.bus.service_main import add_service_parser, run_service, service_main, stack_config
 from slipguard.bus.shell import QueryRequest, ServiceShell
+from slipguard.config.stack import StackConfig, inbox_capacity
 from slipguard.messages import BioTacFrame, MessageError, SensorBaseline, TrialSpec, decode
 from slipguard.predictor.core import PredictorCore
 from slipguard.predictor.model_service import ModelService
 from slipguard.predictor.runtime import load_registry
-from slipguard.service import add_service_parser, run_service, service_main, stack_config
-from slipguard.stack_config import StackConfig, inbox_capacity
 
 log = logging.getLogger("slipguard.predictor")
 BASELINE_QUERY_S = 0.5

@@ -3,10 +3,10 @@
 Slip is signalled when the energy of Pac band-passed 30-200 Hz in the current frame exceeds a
 threshold Omega_thresh chosen on the training data (here: the threshold that maximises the
 F-score of the slip class on the training set). The classifier's X is one column, the
-`band_energy` feature of `slipguard.features` with the same band and order (`feature()` builds
-it): the band-pass needs the continuous Pac history, so the filtering lives in the streaming
-feature (reset per trial, one implementation for training and serving) and this estimator only
-thresholds its output.
+`band_energy` feature of `slipguard.tactile.features` with the same band and order
+(`feature()` builds it): the band-pass needs the continuous Pac history, so the filtering lives
+in the streaming feature (reset per trial, one implementation for training and serving) and
+this estimator only thresholds its output.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from slipguard.features import Feature, make_feature
-from slipguard.spectral import validate_band
+from slipguard.tactile.features import Feature, make_feature
+from slipguard.tactile.pac_spectrum import validate_band
 
 
 def best_f1_threshold(energy: np.ndarray, y: np.ndarray) -> tuple[float, float]:

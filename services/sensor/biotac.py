@@ -1,6 +1,6 @@
 """Physics-based BioTac signal model: a ContactState of 22 substeps in, one raw frame out.
 
-DESIGN §6 (the relations live in skin.py, vibration.py, thermal.py). Per frame:
+docs/design.md §6 (the relations live in skin.py, vibration.py, thermal.py). Per frame:
 - Pdc: fluid pressure P = F / A_eff with tanh saturation (skin reaching the core near 2 N),
   through a first-order fluid lag; read at its word slot (substep 19) of the frame.
 - Pac (22 samples, 2.2 kHz): the same lagged pressure at the Pac gain, plus the skin resonance
@@ -29,6 +29,7 @@ from slipguard.constants import (
     PHYSICS_DT,
     SUBSTEPS,
 )
+from slipguard.errors import UserError
 from slipguard.messages import BioTacFrame, ContactState, Material
 from slipguard.sensor import lti, skin
 from slipguard.sensor.params import BioTacParams
@@ -54,7 +55,7 @@ _SCALAR_LIMIT = np.array([[1e4], [1e3]])
 _VECTOR_LIMIT = np.array([1e4, 1.0, 1e3, 1e3])[:, None, None]
 
 
-class ContactError(ValueError):
+class ContactError(UserError, ValueError):
     """A ContactState the sensor model cannot turn into a frame (shape, sign, finiteness)."""
 
 

@@ -1,6 +1,6 @@
 """Importers for the real BioTac recordings in ``../shared/data/real`` (read in place).
 
-Two formats (see ``data/real/README.md``), both turned into `slipguard.dataset.Trial`s:
+Two formats (see ``data/real/README.md``), both turned into `slipguard.data.dataset.Trial`s:
 
 - Penn haptics HDF5 (``penn-haptics/<object>.h5``): one Trial per (trial group, finger). Raw
   12-bit counts; the rest baseline is the per-channel median of the first
@@ -25,7 +25,6 @@ from typing import Any
 import h5py
 import numpy as np
 
-from slipguard import dataset
 from slipguard.constants import (
     ADC_MAX,
     DQ_THRESH_M,
@@ -36,8 +35,10 @@ from slipguard.constants import (
     P_THRESH_COUNTS,
     PAC_PER_FRAME,
 )
-from slipguard.labels import label_from_velocity
-from slipguard.paths import ENV_REAL_DATA, real_data_dir
+from slipguard.data import dataset
+from slipguard.data.paths import ENV_REAL_DATA, real_data_dir
+from slipguard.errors import UserError
+from slipguard.tactile.labels import label_from_velocity
 
 PENN_DIR, SLIDE_DIR = "penn-haptics", "biotac-slide"
 PENN_FINGERS = ("finger_0", "finger_1")
@@ -61,13 +62,14 @@ BIO_COLUMNS = (
     *(f"pac{i}" for i in range(1, PAC_PER_FRAME + 1)),
     *(f"ele{i}" for i in range(1, N_ELECTRODES + 1)),
 )
+
 CP_COLUMNS = ("timestamp", "posx", "posy", "posz", "ox", "oy", "oz", "ow")
 CV_COLUMNS = ("timestamp", "x", "y", "z", "a", "b", "c")
 _PENN_GROUP = re.compile(r"^(?P<object>.+)_pdc(?P<pdc>\d+)_(?P<dist>[^_]+)_(?P<rep>\d+)$")
 _SLIDE_NAME = re.compile(r"^(?P<material>[^_]+)_(?P<sample>\d+)_bio\.csv$")
 
 
-class RecordingError(ValueError):
+class RecordingError(UserError, ValueError):
     """A real recording that is missing, truncated, corrupt or not in the expected layout."""
 
 
@@ -372,5 +374,5 @@ def iter_real(root: Path | str | None = None) -> Iterator[dataset.Trial]:
 
 
 def import_real(root: Path | str | None = None) -> list[dataset.Trial]:
-    """All real trials under `root` (default `slipguard.paths.real_data_dir()`)."""
+    """All real trials under `root` (default `slipguard.data.paths.real_data_dir()`)."""
     return list(iter_real(root))

@@ -1,9 +1,10 @@
 """Every gain and time constant of the simulated BioTac, named once with its source.
 
-Sources: SynTouch BioTac manual figures quoted in DESIGN §6 ("manual"); Hertz/Cattaneo-Mindlin
-contact mechanics (DESIGN §6); the real recordings in ../shared/data/real ("Penn" = the Penn
-haptics HDF5 files, "slide" = the biotac-slide CSVs; numbers measured with numpy, see the
-sensor report). "Tuned" marks a value chosen so that simulated statistics match those ranges.
+Sources: SynTouch BioTac manual figures quoted in docs/design.md §6 ("manual");
+Hertz/Cattaneo-Mindlin contact mechanics (docs/design.md §6); the real recordings in
+../shared/data/real ("Penn" = the Penn haptics HDF5 files, "slide" = the biotac-slide CSVs;
+numbers measured with numpy, see the sensor report). "Tuned" marks a value chosen so that
+simulated statistics match those ranges.
 """
 
 from __future__ import annotations
@@ -22,11 +23,11 @@ PENN_ELECTRODE_REST = (
 
 @dataclass(frozen=True)
 class BioTacParams:
-    """Parameters of the BioTac signal model (DESIGN §6); defaults reproduce the real ranges."""
+    """The BioTac signal model's parameters (docs/design.md §6); defaults give the real ranges."""
 
     # --- contact mechanics -----------------------------------------------------------------
-    tip_radius_m: float = TIP_RADIUS_M  # Hertz R (DESIGN §5)
-    skin_e_eff_pa: float = SKIN_E_EFFECTIVE_PA  # Hertz E* (Narang et al. FEM, DESIGN §6)
+    tip_radius_m: float = TIP_RADIUS_M  # Hertz R (docs/design.md §5)
+    skin_e_eff_pa: float = SKIN_E_EFFECTIVE_PA  # Hertz E* (Narang et al. FEM, docs/design.md §6)
     force_eps_n: float = 1e-4  # below this normal force the skin is not in contact (numerical)
 
     # --- Pdc: fluid pressure (manual: 0.0365 kPa/bit, saturates near 2 N) -------------------
@@ -37,7 +38,7 @@ class BioTacParams:
     pdc_gain_counts_per_n: float = 170.0
     pdc_sat_counts: float = 450.0  # tanh ceiling of tared Pdc (tuned: Penn max ~ +470)
     pdc_gain_spread: float = 0.08  # relative std of the gain between sensors (tuned)
-    fluid_tau_s: float = 0.030  # first-order fluid lag, "tens of ms" (DESIGN §6)
+    fluid_tau_s: float = 0.030  # first-order fluid lag, "tens of ms" (docs/design.md §6)
     pdc_rest_range: tuple[float, float] = (776.0, 864.0)  # Penn rest levels, per sensor
     pdc_noise_counts: float = 0.3  # Penn rest std 0.0-0.6 counts (before rounding)
 
@@ -60,7 +61,7 @@ class BioTacParams:
     impact_gain_counts_per_n: float = 3000.0  # per N of normal-force change in one substep
     slip_onset_gain: float = 4000.0  # counts per (m/s of slip-speed increase * N of Fn)
 
-    # Texture vibration while sliding, f = speed / wavelength (DESIGN §6)
+    # Texture vibration while sliding, f = speed / wavelength (docs/design.md §6)
     texture_gain_counts: float = 9.0  # amplitude at 1 N, 20 mm/s, roughness 1 (tuned)
     texture_force_exp: float = 0.7  # amplitude ~ Fn^0.7: contact area and load (tuned)
     texture_speed_ref: float = 0.02  # m/s (slide recordings move at ~0.02 m/s)

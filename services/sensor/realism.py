@@ -47,8 +47,8 @@ from slipguard.constants import (
     PAC_HZ,
     PAC_PER_FRAME,
 )
-from slipguard.dataset import Trial
-from slipguard.labels import displacement_per_frame
+from slipguard.data.dataset import Trial
+from slipguard.tactile.labels import displacement_per_frame
 
 REST_WINDOW = 100  # frames of the leading rest run used for rest statistics (1 s)
 MIN_FRAMES = 20  # frames a class needs in a trial before that trial contributes (0.2 s)

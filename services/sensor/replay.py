@@ -4,7 +4,8 @@
 
 - a slipguard dataset directory (manifest.json): the trial with that meta id (default the
   first in the manifest); only that trial's file is read;
-- the real recordings (`slipguard.paths.real_data_dir()`, DESIGN data README): the root, its
+- the real recordings (`slipguard.data.paths.real_data_dir()`, see the README in
+  ../shared/data/real): the root, its
   `penn-haptics/` or `biotac-slide/` folder, one Penn HDF5 file or one slide `*_bio.csv`,
   converted by `slipguard.sensor.importers` and read lazily up to the trial asked for;
   ids are `penn/<group>/<finger>` and `slide/<matX_N>`, default the first trial;
@@ -28,10 +29,11 @@ from typing import Any
 
 import numpy as np
 
-from slipguard import dataset
 from slipguard.constants import ADC_MAX, FEATURE_SIZE, FRAME_HZ, N_ELECTRODES, PAC_PER_FRAME
+from slipguard.data import dataset
+from slipguard.data.mcap import McapFileError, decode_raw, iter_mcap
+from slipguard.errors import UserError
 from slipguard.messages import BioTacFrame
-from slipguard.record import McapFileError, decode_raw, iter_mcap
 from slipguard.sensor import importers
 
 FRAME_PERIOD_NS = 10**9 // FRAME_HZ  # 10 ms
@@ -41,7 +43,7 @@ MCAP_SUFFIX = ".mcap"
 H5_SUFFIXES = (".h5", ".hdf5")
 
 
-class ReplayError(ValueError):
+class ReplayError(UserError, ValueError):
     """A replay path, trial id or file that cannot be replayed (one line naming the problem)."""
 
 

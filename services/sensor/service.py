@@ -1,4 +1,4 @@
-"""`slipguard sensor`: BioTac frames on `<prefix>/sensor/<finger>/frame` (issue 4, DESIGN §4).
+"""`slipguard sensor`: BioTac frames on `<prefix>/sensor/<finger>/frame` (docs/design.md §4).
 
 Sources:
 - sim (default): each ContactState of the arm stand-in becomes one frame of the BioTac model;
@@ -17,13 +17,13 @@ import argparse
 import logging
 from pathlib import Path
 
+from slipguard.bus.service_main import add_service_parser, run_service, service_main, stack_config
 from slipguard.bus.shell import QueryRequest, ServiceShell
-from slipguard.config import ConfigError
+from slipguard.config.files import ConfigError
+from slipguard.config.stack import StackConfig
 from slipguard.messages import BioTacFrame, ContactState, SensorBaseline, TrialSpec, decode
 from slipguard.sensor.core import RestTare
-from slipguard.service import add_service_parser, run_service, service_main, stack_config
-from slipguard.stack_config import StackConfig
-from slipguard.trials import sensor_core
+from slipguard.sensor.factory import sensor_core
 
 log = logging.getLogger("slipguard.sensor")
 REPLAY_BATCH = 50  # frames published per loop pass when replaying as fast as possible

@@ -1,6 +1,6 @@
 """Skin mechanics of the BioTac: Hertz footprint, friction use, and electrode impedances.
 
-Relations (DESIGN §6):
+Relations (docs/design.md §6):
 - Hertz: contact radius a = (3 F R / 4 E*)^(1/3), indentation delta = a^2 / R.
 - Coulomb friction use r = |Ft| / (mu Fn); Cattaneo-Mindlin stick radius c = a (1 - r)^(1/3),
   so the slipping annulus covers 1 - (c/a)^2 = 1 - (1 - r)^(2/3) of the contact area.

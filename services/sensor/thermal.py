@@ -3,7 +3,7 @@
 The fluid is heated above ambient and recovers toward its set point with `heater_tau_s`. In
 contact it loses heat at a rate growing with the Hertz contact area and with the object's share
 of the object's thermal effusivity e: the skin and the object are thermal resistances in series,
-the object's falling as 1/e, so the flux goes as e / (e + e_knee) (DESIGN §6). The object's
+the object's falling as 1/e, so the flux goes as e / (e + e_knee) (docs/design.md §6). The object's
 surface under the finger warms (slower for high effusivity) and is renewed while sliding. The
 heater pulls the fluid back toward its set point, so Tdc sinks slowly in contact and Tac, the
 high-passed Tdc, rises at contact onset and decays.

@@ -1,4 +1,4 @@
-"""Sources of the Pac vibration at 2.2 kHz, from the physical contact state only (DESIGN §6).
+"""Sources of the Pac vibration at 2.2 kHz, from the contact state only (docs/design.md §6).
 
 Two kinds of output: excitations of the skin/fluid resonance (impacts dFn/dt, slip onsets,
 stick-slip releases, rubbing while sliding, incipient-slip micro-vibration of the Cattaneo-Mindlin

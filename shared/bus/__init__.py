@@ -1,10 +1,11 @@
-"""The Zenoh plumbing every slipguard service stands on (DESIGN §3-4).
+"""The Zenoh plumbing every slipguard service stands on (docs/design.md §3-4).
 
 - keys: every key expression under `slipguard/<rig>` and the message type of each stream;
 - config: zenoh.Config with explicit endpoints and multicast off; bus options for processes;
 - shell: ServiceShell (session, liveliness, strict subscriptions, health, shutdown);
 - health: the Health reply message and counters;
-- heartbeat, router: a demo service and a zenoh router process (no zenohd here).
+- router: a zenoh router process (no zenohd here); service_main: what every service's command
+  has in common (bus options, the stack config, the loop).
 """
 
 from slipguard.bus.config import (

@@ -1,4 +1,4 @@
-"""Zenoh session configuration: explicit endpoints, multicast scouting off (DESIGN §4).
+"""Zenoh session configuration: explicit endpoints, multicast scouting off (docs/design.md §4).
 
 Multicast discovery fails in CI and containers, so every session names its endpoints. Peers and
 routers listen on loopback unless told otherwise; clients must be given a router (or peer) to
@@ -16,6 +16,7 @@ from pathlib import Path
 import zenoh
 
 from slipguard.bus.keys import Keys, check_chunk, check_prefix, prefix_for
+from slipguard.errors import UserError
 
 MODES = ("peer", "client", "router")
 DEFAULT_LEASE_MS = 3000  # zenoh default 10 s: a hung (not dead) peer is noticed within this
@@ -26,7 +27,7 @@ ROUTER_PORT = 7447  # zenoh's well-known router port
 CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 
 
-class BusConfigError(ValueError):
+class BusConfigError(UserError, ValueError):
     """A session configuration that zenoh would refuse or that cannot work (one line)."""
 
 

@@ -1,7 +1,7 @@
 """Health of a service shell: counters per key, handler latency, the `Health` wire message.
 
-`Health` is what `<prefix>/<service>/health` replies with (DESIGN §4). It is defined here, on the
-messages.py base (schema version + finiteness checks), until the lead moves it to messages.py.
+`Health` is what `<prefix>/<service>/health` replies with (docs/design.md §4), on the messages.py
+base (schema version + finiteness checks).
 """
 
 from __future__ import annotations

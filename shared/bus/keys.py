@@ -1,4 +1,4 @@
-"""Key expressions of DESIGN §4, one source of truth, and the message type carried by each.
+"""Key expressions of docs/design.md §4, one source of truth, and the message type carried by each.
 
 Every key lives under a prefix (default `slipguard/<rig>`, rig "sim"). Names put into a key
 (finger, model, service) must be single, literal chunks: no `/`, no wildcards, no `$`.
@@ -11,13 +11,15 @@ from dataclasses import dataclass
 
 import zenoh
 
+from slipguard.errors import UserError
+
 DEFAULT_RIG = "sim"
 PREFIX_ROOT = "slipguard"
 
 _CHUNK = re.compile(r"[A-Za-z0-9_.\-]+")  # literal chunk: no '/', '*', '$', '?', '#', spaces
 
 
-class KeyExprError(ValueError):
+class KeyExprError(UserError, ValueError):
     """A name or prefix that cannot be part of a slipguard key expression."""
 
 
@@ -44,7 +46,7 @@ def check_prefix(prefix: str) -> str:
 
 @dataclass(frozen=True)
 class Keys:
-    """Every key expression of the stack under one prefix (DESIGN §4)."""
+    """Every key expression of the stack under one prefix (docs/design.md §4)."""
 
     prefix: str = f"{PREFIX_ROOT}/{DEFAULT_RIG}"
 

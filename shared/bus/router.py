@@ -1,4 +1,4 @@
-"""A zenoh router process: a Python session in "router" mode (no zenohd binary here, DESIGN §4).
+"""A zenoh router process: a Python session in "router" mode (no zenohd; docs/design.md §4).
 
 It is a real zenoh router for the local launcher (`slipguard up --router`) and for tests; it
 also declares `<prefix>/alive/router` and answers `<prefix>/router/health` like any service.

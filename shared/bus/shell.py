@@ -1,4 +1,4 @@
-"""The Zenoh shell around a pure service core (DESIGN §3): session, liveliness, health, shutdown.
+"""The Zenoh shell around a pure service core (docs/design.md §3): session, liveliness, health.
 
 Threading: zenoh callbacks run on zenoh-owned threads and must not block, so they only copy the
 payload into a bounded per-key inbox lane (oldest evicted and counted `dropped` when full; a
@@ -17,9 +17,8 @@ import signal
 import threading
 import time
 import weakref
-from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import msgspec
@@ -27,6 +26,8 @@ import zenoh
 
 from slipguard.bus.config import BusConfig
 from slipguard.bus.health import Counters, Health, percentiles_ms
+from slipguard.bus.inbox import Inbox, Lane
+from slipguard.errors import UserError
 from slipguard.messages import decode, encode
 
 POLL_S = 0.05  # longest the loop sleeps before it looks at the stop flag and the timers
@@ -35,7 +36,7 @@ CONTROL_CAPACITY = 1024  # queued liveliness changes and queries
 MSGPACK = "application/msgpack"
 
 
-class BusConnectError(OSError):
+class BusConnectError(UserError, OSError):
     """The zenoh session could not be opened (no router/peer at the connect endpoints)."""
 
 
@@ -75,77 +76,6 @@ def payload_bytes(value: Any) -> bytes:
 
 def _is_wild(key: str) -> bool:
     return "*" in key or "$" in key
-
-
-@dataclass
-class _Lane:
-    """A bounded FIFO of items for one subscription (or the control events)."""
-
-    key: str
-    capacity: int | None  # None: unbounded (lockstep: every message matters)
-    deliver: Callable[[Any], None]
-    evict: Callable[[Any], None] | None = None
-    items: deque = field(default_factory=deque)
-    latest: bool = False  # keep only the newest item: an evicted one was superseded, not lost
-
-
-class _Inbox:
-    """All lanes of a shell; the loop takes the oldest item across lanes."""
-
-    def __init__(self, on_drop: Callable[[_Lane, Any], None]) -> None:
-        self._cond = threading.Condition(threading.Lock())
-        self._lanes: list[_Lane] = []
-        self._n = 0
-        self._on_drop = on_drop
-
-    def lane(
-        self,
-        key: str,
-        capacity: int | None,
-        deliver: Callable,
-        evict: Callable | None = None,
-        *,
-        latest: bool = False,
-    ) -> _Lane:
-        if capacity is not None and capacity < 1:
-            raise ValueError(f"inbox capacity {capacity} for {key}: must be >= 1 or None")
-        lane = _Lane(key, 1 if latest else capacity, deliver, evict, latest=latest)
-        with self._cond:
-            self._lanes.append(lane)
-        return lane
-
-    def push(self, lane: _Lane, item: Any) -> None:
-        evicted = None
-        with self._cond:
-            if lane.capacity is not None and len(lane.items) >= lane.capacity:
-                evicted = lane.items.popleft()[1]
-            self._n += 1
-            lane.items.append((self._n, item))
-            self._cond.notify()
-        if evicted is not None:
-            self._on_drop(lane, evicted)
-            if lane.evict is not None:
-                lane.evict(evicted)
-
-    def pop(self, timeout: float) -> tuple[_Lane, Any] | None:
-        with self._cond:
-            if not any(lane.items for lane in self._lanes):
-                self._cond.wait(timeout)
-            heads = [lane for lane in self._lanes if lane.items]
-            if not heads:
-                return None
-            lane = min(heads, key=lambda la: la.items[0][0])
-            return lane, lane.items.popleft()[1]
-
-    def queued(self, lane: _Lane | None = None) -> int:
-        """Items waiting in `lane` (None: in every lane) now: is newer input already there?"""
-        with self._cond:
-            lanes = self._lanes if lane is None else [lane]
-            return sum(len(la.items) for la in lanes)
-
-    def wake(self) -> None:
-        with self._cond:
-            self._cond.notify_all()
 
 
 class _RateLimitedLog:
@@ -203,9 +133,9 @@ class ServiceShell:
         self.counters = Counters()
         self._log = log or logging.getLogger(f"slipguard.bus.{bus.name}")
         self._warn = _RateLimitedLog(self._log).warn
-        self._inbox = _Inbox(self._count_drop)
+        self._inbox = Inbox(self._count_drop)
         self._ordered: dict[str, dict] = {}  # subscribe_ordered: pattern -> routes
-        self._lanes: dict[str, _Lane] = {}  # subscribe_ordered: pattern -> its lane
+        self._lanes: dict[str, Lane] = {}  # subscribe_ordered: pattern -> its lane
         self._control = self._inbox.lane("control", CONTROL_CAPACITY, self._run_control)
         self._control.evict = self._evict_control
         self._session: zenoh.Session | None = None
@@ -333,14 +263,14 @@ class ServiceShell:
         already there and skip, or put off, stale work."""
         return self._inbox.queued(None if key is None else self._lanes[key])
 
-    def _count_drop(self, lane: _Lane, item: Any) -> None:
+    def _count_drop(self, lane: Lane, item: Any) -> None:
         """A full lane evicted `item`: count it where its receipt would have been counted (an
         ordered lane's samples under their concrete key); a `latest` lane's was superseded."""
         routes = self._ordered.get(lane.key, {})
         key = item[1] if isinstance(item, tuple) and item[1] in routes else lane.key
         self.counters.add(key, "superseded" if lane.latest else "dropped")
 
-    def _listen(self, key_expr: str, lane: _Lane) -> None:
+    def _listen(self, key_expr: str, lane: Lane) -> None:
         """One zenoh subscriber whose callback only copies into `lane`. It runs on zenoh's
         network thread itself (indirect=False): zenoh-python's default hands every sample to a
         Python helper thread first, one more thread wake-up per message."""
@@ -622,7 +552,7 @@ _OPEN: weakref.WeakSet[ServiceShell] = weakref.WeakSet()
 
 
 def _close_open_shells() -> None:
-    """Close shells left open at exit: an open zenoh session can make exit hang (DESIGN §4)."""
+    """Close shells left open at exit: an open session can hang the exit (docs/design.md §4)."""
     for shell in list(_OPEN):
         shell.close()
 

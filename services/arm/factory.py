@@ -1,0 +1,58 @@
+"""The arm's part of a trial: its scenario core from a TrialSpec, and the rules that end it.
+
+The arm service and the in-process runner (slipguard.stack.runner) build the core here and ask
+`trial_end` after every command, so both end a trial on the same frame.
+"""
+
+from __future__ import annotations
+
+from slipguard.arm.core import PlaneArmCore, PlaneScenario, ScenarioCore
+from slipguard.arm.objects import get_spec
+from slipguard.messages import TrialResult, TrialSpec, VelocityCommand
+from slipguard.trials import SCENARIOS
+
+
+def check_spec(spec: TrialSpec) -> TrialSpec:
+    """Reject a spec no service can run (one line naming the field)."""
+    if spec.scenario not in SCENARIOS:
+        raise ValueError(f"trial {spec.trial}: scenario {spec.scenario!r}, expected {SCENARIOS}")
+    get_spec(spec.object)
+    return spec
+
+
+def arm_core(spec: TrialSpec) -> ScenarioCore:
+    """The arm's scenario core for `spec` (pybullet world; close() it when done)."""
+    check_spec(spec)
+    if spec.scenario == "partner":
+        from slipguard.arm.partner import PartnerArmCore, PartnerScenario
+
+        scenario = PartnerScenario(
+            object=spec.object, seed=spec.seed, squeeze_factor=spec.pin_factor
+        )
+        return PartnerArmCore(scenario)
+    return PlaneArmCore(PlaneScenario(spec.object, pin_factor=spec.pin_factor, seed=spec.seed))
+
+
+def trial_result(spec: TrialSpec, arm: ScenarioCore, frames: int, end: str) -> TrialResult:
+    """How a trial ended, from the arm core's ground truth."""
+    return TrialResult(
+        trial=spec.trial,
+        object=spec.object,
+        model=spec.model,
+        frames=frames,
+        dropped=arm.dropped,
+        end=end,
+        pinned_force=float(arm.pinned_force),
+        run=spec.run,
+    )
+
+
+def trial_end(spec: TrialSpec, arm: ScenarioCore, cmd: VelocityCommand) -> str | None:
+    """Why the trial ends after `cmd` (None: it goes on); the arm service asks the same."""
+    if cmd.mode == "done":
+        return "done"
+    if spec.end_on_drop and arm.dropped:
+        return "dropped"
+    if cmd.seq + 1 >= spec.max_frames:
+        return "max_frames"
+    return None

@@ -1,0 +1,24 @@
+"""The sensor's part of a trial: the simulated BioTac core from a TrialSpec."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slipguard.constants import REST_FRAMES
+from slipguard.messages import TrialSpec
+from slipguard.sensor.biotac import BioTacModel
+from slipguard.sensor.core import SimSensorCore
+
+
+def sensor_core(
+    spec: TrialSpec,
+    sensor_seed: int = 0,
+    sensor_id: str = "biotac0",
+    rest_frames: int = REST_FRAMES,
+) -> SimSensorCore:
+    """The simulated BioTac of a trial: the physical sensor is `sensor_seed` (the dataset seed
+    the models were trained on, as collect.py builds it), the noise follows the trial's seed
+    (trials of one seed meet the same noise, whichever model they follow)."""
+    noise_seed = int(np.random.default_rng([spec.seed, 1]).integers(2**31))  # paired by seed
+    model = BioTacModel(sensor_seed, sensor_id=sensor_id, noise_seed=noise_seed)
+    return SimSensorCore(model, rest_frames)

@@ -1,0 +1,86 @@
+"""The shell's inbox: one bounded FIFO lane per subscription, taken oldest-first across lanes.
+
+Zenoh callbacks push (copy only, never block); the service's loop pops one item at a time, so a
+core sees its messages in arrival order on one thread. A full lane evicts its oldest item (the
+shell counts it `dropped`); a `latest` lane holds one item, a newer one replacing it
+(`superseded`: real time, where only the newest matters).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class Lane:
+    """A bounded FIFO of items for one subscription (or the control events)."""
+
+    key: str
+    capacity: int | None  # None: unbounded (lockstep: every message matters)
+    deliver: Callable[[Any], None]
+    evict: Callable[[Any], None] | None = None
+    items: deque = field(default_factory=deque)
+    latest: bool = False  # keep only the newest item: an evicted one was superseded, not lost
+
+
+class Inbox:
+    """All lanes of a shell; the loop takes the oldest item across lanes."""
+
+    def __init__(self, on_drop: Callable[[Lane, Any], None]) -> None:
+        self._cond = threading.Condition(threading.Lock())
+        self._lanes: list[Lane] = []
+        self._n = 0
+        self._on_drop = on_drop
+
+    def lane(
+        self,
+        key: str,
+        capacity: int | None,
+        deliver: Callable,
+        evict: Callable | None = None,
+        *,
+        latest: bool = False,
+    ) -> Lane:
+        if capacity is not None and capacity < 1:
+            raise ValueError(f"inbox capacity {capacity} for {key}: must be >= 1 or None")
+        lane = Lane(key, 1 if latest else capacity, deliver, evict, latest=latest)
+        with self._cond:
+            self._lanes.append(lane)
+        return lane
+
+    def push(self, lane: Lane, item: Any) -> None:
+        evicted = None
+        with self._cond:
+            if lane.capacity is not None and len(lane.items) >= lane.capacity:
+                evicted = lane.items.popleft()[1]
+            self._n += 1
+            lane.items.append((self._n, item))
+            self._cond.notify()
+        if evicted is not None:
+            self._on_drop(lane, evicted)
+            if lane.evict is not None:
+                lane.evict(evicted)
+
+    def pop(self, timeout: float) -> tuple[Lane, Any] | None:
+        with self._cond:
+            if not any(lane.items for lane in self._lanes):
+                self._cond.wait(timeout)
+            heads = [lane for lane in self._lanes if lane.items]
+            if not heads:
+                return None
+            lane = min(heads, key=lambda la: la.items[0][0])
+            return lane, lane.items.popleft()[1]
+
+    def queued(self, lane: Lane | None = None) -> int:
+        """Items waiting in `lane` (None: in every lane) now: is newer input already there?"""
+        with self._cond:
+            lanes = self._lanes if lane is None else [lane]
+            return sum(len(la.items) for la in lanes)
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()

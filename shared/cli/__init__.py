@@ -1,0 +1,92 @@
+"""The `slipguard` command: one entry point, one subcommand per job, registered lazily.
+
+The table below names each command's module and its one-line help. `slipguard --help`, a typo
+or an unknown command import none of them (no scikit-learn, onnxruntime, pybullet or zenoh);
+`slipguard COMMAND ...` imports only COMMAND's module, whose `add_subcommand(sub)` defines its
+options and sets `run`. Errors a user can fix are one line and exit 2 (slipguard.errors).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from slipguard.errors import run_cli
+
+# command: (module defining add_subcommand, one-line help shown by `slipguard --help`)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "collect": ("slipguard.cli.collect",
+                "simulate the paper's data collection (§3.2) and write a labelled dataset"),
+    "realism": ("slipguard.cli.realism",
+                "compare simulated trials with the real BioTac recordings (table + PNG)"),
+    "import-real": ("slipguard.cli.import_real",
+                    "convert the real recordings (Penn HDF5, BioTac-slide CSV) to a dataset "
+                    "directory"),
+    "train": ("slipguard.predictor.training.train",
+              "train slip models and export them (ONNX + model card) to a registry"),
+    "evaluate": ("slipguard.predictor.evaluation.run",
+                 "offline evaluation of the slip predictors (paper §4.1-4.4) and its report"),
+    "bench": ("slipguard.experiments.bench", "benchmarks of the served slip models"),
+    "up": ("slipguard.stack.launcher",
+           "start the stack on this machine as separate processes over zenoh"),
+    "status": ("slipguard.tools.status", "list the live services and their health counters"),
+    "echo": ("slipguard.tools.status",
+             "print the messages on a key expression, decoded by the key's message type"),
+    "sensor": ("slipguard.sensor.service",
+               "publish BioTac frames: simulated from the arm's contact, or replayed"),
+    "predictor": ("slipguard.predictor.service",
+                  "serve slip predictions from ONNX models, with hot swap"),
+    "controller": ("slipguard.controller.service",
+                   "run the eq. (11) grip stabilizer as a service, with its watchdog"),
+    "arm": ("slipguard.arm.service", "run the simulated PA-10 arm (pybullet) as a service"),
+    "models": ("slipguard.tools.models",
+               "list, inspect, hot-swap or roll back the predictor's served models"),
+    "record": ("slipguard.tools.record",
+               "record streams of a running stack into an MCAP file (opens in Foxglove Studio)"),
+    "demo": ("slipguard.tools.demo",
+             "start the stack in simulation and run fixed-plane trials (prediction vs "
+             "detection)"),
+    "experiment": ("slipguard.cli.experiment",
+                   "grip-stabilization campaigns on the simulated rig (§3.6 fixed plane)"),
+    "report": ("slipguard.experiments.report",
+               "one Markdown report of the stored campaigns next to the paper's findings"),
+}  # fmt: skip
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The first word that is not an option (the command), if any."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
+    """The top-level parser: every command listed with its help; only the command named in
+    `argv` (if it is one) gets its real options, from its module."""
+    parser = argparse.ArgumentParser(
+        prog="slipguard",
+        description="Tactile slip prediction and grip stabilization (Veiga et al. 2018).",
+        epilog="`slipguard COMMAND --help` explains each command's options.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    wanted = _command_of(argv)
+    loaded: set[str] = set()
+    if wanted in COMMANDS:
+        module = importlib.import_module(COMMANDS[wanted][0])
+        module.add_subcommand(sub)  # may define several commands (status and echo)
+        loaded = set(sub.choices)
+    for name, (_, help_) in COMMANDS.items():
+        if name not in loaded:
+            sub.add_parser(name, help=help_, add_help=False)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`slipguard ...`: parse, import only the command asked for, run it (exit code)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(argv).parse_args(argv)
+    return run_cli(args.command, args.run, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

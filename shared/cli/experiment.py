@@ -1,0 +1,250 @@
+"""`slipguard experiment plane|partner|window`: the stabilization campaigns of §3.6 and §3.7.
+
+Collects the training dataset (unless given), trains the campaign's models (once: S3 per
+object for the plane, S2 for the partner's novel cup), runs the trials through the four
+services in lockstep (or in-process with --in-process), storing each as it ends, and writes
+the results. plane: success per object (Fig. 11), mean +- std over objects (Fig. 13), a
+Kruskal-Wallis H-test across horizons per feature (§4.5), one trial's trace (Fig. 12).
+partner: drop rate, object displacement, reaction time to the partner's moves and oscillation
+per feature, horizon and delta(t) (§4.6, measured instead of judged). Run it again with the
+same arguments to resume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import msgspec
+
+from slipguard.config.files import ConfigError, load_config
+from slipguard.experiments.campaigns import (
+    QUICK_PARTNER,
+    QUICK_PLANE,
+    PartnerCampaign,
+    PlaneCampaign,
+    ResultStore,
+    ensure_models,
+    partner_trials,
+    plane_trials,
+    run_in_process,
+    run_lockstep,
+    run_pool,
+)
+
+
+def plane_report(store: ResultStore) -> str:
+    """Tables (Markdown) and figures of the stored rows; returns the Markdown."""
+    from slipguard.experiments import plots
+    from slipguard.experiments import stats as st
+
+    rows = [r for r in store.rows() if r["scenario"] == "plane"]
+    if not rows:
+        return "# Fixed-plane stabilization: no trials stored yet\n"
+    rates = st.success_rates(rows)
+    summary = st.mean_std_over_objects(rates)
+    plots.plot_success_per_object(rates, store.root / "fig11_success_per_object.png")
+    plots.plot_success_mean_std(summary, store.root / "fig13_success_mean_std.png")
+    plot_shown_trial(store, rows, "fig12_trace.png")
+    parts = [
+        f"# Fixed-plane stabilization ({len(rows)} trials)",
+        "## Success rate per object (%, held / trials)",
+        st.success_table_md(rates),
+        "## Mean ± std over objects (%)",
+        st.mean_std_table_md(summary),
+        "## Kruskal-Wallis H-test across horizons, per feature",
+        st.kruskal_table_md(st.kruskal_by_feature(rows)),
+        "![Fig. 11](fig11_success_per_object.png)\n\n![Fig. 13](fig13_success_mean_std.png)"
+        "\n\n![Fig. 12](fig12_trace.png)",
+    ]
+    text = "\n\n".join(parts) + "\n"
+    (store.root / "report.md").write_text(text)
+    return text
+
+
+def plot_shown_trial(store: ResultStore, rows: list[dict], name: str) -> None:
+    """Fig. 12: the trace of the trial `trace_trial` picks."""
+    from slipguard.experiments.plots import plot_trial_trace
+
+    r = trace_trial(rows)
+    held = "dropped" if r["dropped"] else "held"
+    title = (f"{r['scenario']} trial {r['trial']}: {r['object']}, {r['feature']}, tau "
+             f"{r['tau']}, ramp {r['ramp']:g}, {held}")  # fmt: skip
+    plot_trial_trace(store.trace(r["trial"]), store.root / name, title=title)
+
+
+def trace_trial(rows: list[dict]) -> dict:
+    """The trial to plot as Fig. 12: the paper's (delta, longest horizon) held, if any."""
+    taus = sorted({r["tau"] for r in rows})
+
+    def rank(r: dict) -> tuple:
+        return (r["feature"] != "delta", r["tau"] != taus[-1], r["dropped"], r["trial"])
+
+    return min(rows, key=rank)
+
+
+def partner_legend(store: ResultStore) -> str:
+    """What a partner session is and what the table's columns measure (Markdown)."""
+    import json
+
+    from slipguard.experiments import stats as st
+
+    path = store.root / "campaign.json"
+    c = json.loads(path.read_text()) if path.exists() else {}
+    session = (
+        f"until it has seen no slip for {c['no_slip_end_s']:g} s, or {c['trial_max_s']:g} s "
+        "after its first slip"
+        if c
+        else "by the campaign's ending rules"
+    )
+    return (
+        "A session: the simulated partner squeezes the cup against the pad, then moves it with "
+        f"random, changing velocities; the controller follows its model {session}. "
+        "Reaction: from a partner move's onset to the first change of the commanded normal "
+        f"velocity by more than {st.REACTION_CMD_MPS * 1e3:g} mm/s (cmd) or to the finger "
+        f"leaving its path by {st.REACTION_MOVE_M * 1e3:g} mm (motion); responded: the share "
+        f"of moves answered before the next move (at most {st.REACTION_WINDOW_S:g} s); "
+        "chance: the same share measured from instants halfway between moves, where nothing "
+        "happened: what a controller switching on its own reaches. Oscillation: sign changes "
+        "and press bursts of the finger's normal velocity while stabilizing, and its RMS."
+    )
+
+
+def partner_report(store: ResultStore) -> str:
+    """The partner table (Markdown), its summary plot and one trial's trace."""
+    from slipguard.experiments import plots
+    from slipguard.experiments import stats as st
+
+    rows = [r for r in store.rows() if r["scenario"] == "partner"]
+    if not rows:
+        return "# Human-partner stabilization: no trials stored yet\n"
+    summary = st.partner_summary(rows)
+    plots.plot_partner_summary(summary, store.root / "partner_summary.png")
+    plot_shown_trial(store, rows, "partner_trace.png")
+    parts = [
+        f"# Human-partner stabilization ({len(rows)} trials, {rows[0]['object']})",
+        partner_legend(store),
+        st.partner_table_md(summary),
+        "![partner summary](partner_summary.png)\n\n![a partner trial](partner_trace.png)",
+    ]
+    text = "\n\n".join(parts) + "\n"
+    (store.root / "report.md").write_text(text)
+    return text
+
+
+def dataset_seed(dataset: Path) -> int:
+    """The seed a dataset was collected with: its simulated sensor, which the trials reuse."""
+    import json
+
+    return int(json.loads((dataset / "manifest.json").read_text())["seed"])
+
+
+CAMPAIGNS = {  # name: (settings type, quick settings, trials, report)
+    "plane": (PlaneCampaign, QUICK_PLANE, plane_trials, plane_report),
+    "partner": (PartnerCampaign, QUICK_PARTNER, partner_trials, partner_report),
+}
+
+
+def run_campaign(args: argparse.Namespace) -> int:
+    kind, quick, make_trials, report = CAMPAIGNS[args.campaign]
+    if args.quick and args.config:
+        raise ConfigError("--quick and --config exclude each other")
+    c = quick if args.quick else load_config(kind, args.config)
+    out = args.out or Path("runs") / args.campaign
+    dataset = args.dataset or out / "dataset"
+    if args.dataset is None:
+        from slipguard.config.files import QUICK_COLLECT, CollectConfig
+        from slipguard.experiments.collect import collect
+
+        config = QUICK_COLLECT if args.quick else CollectConfig()
+        if isinstance(c, PlaneCampaign):  # pressures that pin the objects (see PlaneCampaign)
+            config = msgspec.structs.replace(config, target_pdc=list(c.target_pdc))
+        collect(dataset, seed=c.seed, config=config)
+    start = time.perf_counter()
+    trained = ensure_models(c, dataset, out / "models")
+    if trained:
+        print(f"trained {len(trained)} models in {time.perf_counter() - start:.0f} s")
+    store = ResultStore(out / args.campaign, settings=c)
+    planned = make_trials(c)
+    sensor_seed = dataset_seed(dataset)
+    done = store.done()
+    todo = [p for p in planned if p.spec.trial not in done]
+    print(f"{len(planned)} trials, {len(done)} stored, {len(todo)} to run "
+          f"({'in-process' if args.in_process else 'through the services, lockstep'})")  # fmt: skip
+    start = time.perf_counter()
+    if args.workers < 1:
+        raise ConfigError(f"--workers {args.workers}: need at least 1")
+    if args.in_process:
+        run_in_process(todo, out / "models", store, args.workers, sensor_seed=sensor_seed)
+    else:
+        run_lockstep(todo, out / "models", store, args.workers, log_dir=store.root,
+                     sensor_seed=sensor_seed)  # fmt: skip
+    print(report(store))
+    print(f"{len(todo)} trials in {time.perf_counter() - start:.0f} s; report: "
+          f"{store.root / 'report.md'}")  # fmt: skip
+    return 0
+
+
+def run_window(args: argparse.Namespace) -> int:
+    """`slipguard experiment window`: the reaction-window trials (in-process, resumable)."""
+    from slipguard.experiments.window import (
+        QUICK_WINDOW,
+        WindowCampaign,
+        window_job,
+        window_report,
+        window_trials,
+    )
+
+    if args.quick and args.config:
+        raise ConfigError("--quick and --config exclude each other")
+    if args.workers < 1:
+        raise ConfigError(f"--workers {args.workers}: need at least 1")
+    c = QUICK_WINDOW if args.quick else load_config(WindowCampaign, args.config)
+    store = ResultStore((args.out or Path("runs") / "window") / "window", settings=c)
+    planned = window_trials(c)
+    done = store.done()
+    todo = [(p, args.sensor_seed) for p in planned if p.spec.trial not in done]
+    print(f"{len(planned)} trials, {len(done)} stored, {len(todo)} to run (in-process)")
+    start = time.perf_counter()
+    run_pool(window_job, todo, store, args.workers)
+    print(window_report(store))
+    print(f"{len(todo)} trials in {time.perf_counter() - start:.0f} s; report: "
+          f"{store.root / 'report.md'}")  # fmt: skip
+    return 0
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard experiment plane`."""
+    p = sub.add_parser(
+        "experiment",
+        help="grip-stabilization campaigns on the simulated rig (§3.6 fixed plane)",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    which = p.add_subparsers(dest="campaign", required=True, metavar="CAMPAIGN")
+    helps = {"plane": "the fixed-plane campaign (§3.6, Fig. 11-13)",
+             "partner": "the human-partner campaign (§3.7, §4.6)"}  # fmt: skip
+    for name, (kind, *_) in CAMPAIGNS.items():
+        c = which.add_parser(name, help=helps[name], description=kind.__doc__)
+        c.add_argument("--out", type=Path, help=f"campaign directory (default runs/{name})")
+        c.add_argument("--quick", action="store_true", help="a small campaign (tests, demos)")
+        c.add_argument("--config", type=Path, help=f"TOML campaign settings ({kind.__name__})")
+        c.add_argument("--dataset", type=Path, help="training dataset (default: collect one)")
+        c.add_argument("--in-process", action="store_true", help="compose the cores directly")
+        c.add_argument("--workers", type=int, default=2, help="processes or stacks (default 2)")
+        c.set_defaults(run=run_campaign)
+    w = which.add_parser(
+        "window", help="how late may the controller react? (a scripted trigger, no model)",
+        description="The fixed-plane trial (§3.6) with a scripted trigger instead of a model: "
+        "eq. (11) starts d frames into the exit and stays on, so success depends on the "
+        "reaction delay alone; the plane campaign's exits and seeds. Runs in-process (no "
+        "model, no stack); settings: WindowCampaign (objects, delays, trials, seed, "
+        "pin_factor, settle_s, trial_max_s).",
+    )  # fmt: skip
+    w.add_argument("--out", type=Path, help="campaign directory (default runs/window)")
+    w.add_argument("--quick", action="store_true", help="a small campaign (tests, demos)")
+    w.add_argument("--config", type=Path, help="TOML settings (WindowCampaign)")
+    w.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    w.add_argument("--sensor-seed", type=int, default=0,
+                   help="simulated BioTac: the training dataset's seed (default 0)")  # fmt: skip
+    w.set_defaults(run=run_window)

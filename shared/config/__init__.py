@@ -1,0 +1,1 @@
+"""Configuration files, decoded strictly: job settings (files) and the stack config (stack)."""

@@ -1,0 +1,69 @@
+"""Configuration files (TOML) for long-running jobs, decoded strictly: a wrong key is an error.
+
+Every section has defaults that run with no set-up; a file only names what it changes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, TypeVar
+
+import msgspec
+from msgspec import Meta
+
+from slipguard.constants import (
+    DQ_THRESH_M,
+    NOVEL_OBJECT,
+    OBJECTS,
+    P_THRESH_COUNTS,
+    TARGET_PDC,
+    TRIALS_PER_PRESSURE,
+)
+from slipguard.errors import UserError
+
+
+class ConfigError(UserError, ValueError):
+    """A configuration file that is missing, not TOML, or has a wrong key or value."""
+
+
+class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """Data collection of §3.2 and labelling of §3.3."""
+
+    objects: list[str] = msgspec.field(default_factory=lambda: list(OBJECTS))
+    target_pdc: list[Annotated[float, Meta(gt=0)]] = msgspec.field(
+        default_factory=lambda: list(TARGET_PDC)
+    )
+    repetitions: Annotated[int, Meta(ge=1)] = TRIALS_PER_PRESSURE  # per pressure and procedure
+    procedures: list[str] = msgspec.field(default_factory=lambda: ["slip", "static"])
+    p_thresh: Annotated[float, Meta(ge=0)] = P_THRESH_COUNTS  # contact threshold, tared Pdc
+    dq_thresh: Annotated[float, Meta(ge=0)] = DQ_THRESH_M  # slip threshold, m per frame
+    tilt_deg: Annotated[float, Meta(ge=0, le=45)] = 15.0  # range of the two random rotations
+    survey_speed_min: Annotated[float, Meta(ge=0, le=0.05)] = 0.01  # m/s; the max is 0.05
+
+    def __post_init__(self) -> None:
+        known = set(OBJECTS) | {NOVEL_OBJECT}
+        if unknown := [o for o in self.objects if o not in known]:
+            raise ValueError(f"unknown object(s) {unknown}; known: {sorted(known)}")
+        if bad := [p for p in self.procedures if p not in ("slip", "static")]:
+            raise ValueError(f"unknown procedure(s) {bad}; known: slip, static")
+
+
+QUICK_COLLECT = CollectConfig(
+    objects=["ball", "box", "tape"], target_pdc=[50.0], repetitions=2
+)  # a small variant for tests and the README demo
+
+C = TypeVar("C", bound=msgspec.Struct)
+
+
+def load_config(kind: type[C], path: Path | None) -> C:
+    """Defaults when `path` is None, else the TOML file decoded strictly into `kind`."""
+    if path is None:
+        return kind()
+    try:
+        text = Path(path).read_bytes()
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read config ({err.strerror})") from None
+    try:
+        return msgspec.toml.decode(text, type=kind)
+    except (msgspec.DecodeError, msgspec.ValidationError) as err:
+        raise ConfigError(f"{path}: {err}") from None

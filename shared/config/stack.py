@@ -1,0 +1,107 @@
+"""The stack's configuration file: one TOML file, a section per service, decoded strictly.
+
+Every field has a default that runs the simulated stack with no set-up; a file names only what
+it changes, and a service's command-line flags win over its section. Example:
+
+    clock = "realtime"          # or "lockstep" (default): the arm steps once the command is in
+    [predictor]
+    registry = "runs/models"
+    [controller]
+    max_pdc = 300.0
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import msgspec
+from msgspec import Meta
+
+from slipguard.config.files import load_config
+from slipguard.constants import REST_FRAMES
+
+CLOCKS = ("lockstep", "realtime")
+DEFAULT_FINGER = "index"
+DEFAULT_REGISTRY = "runs/models"
+# Real time: at most this many messages wait per subscription (oldest dropped and counted), so a
+# service that fell behind catches up with fresh data; 0.3 s of the 4-model prediction stream.
+REALTIME_INBOX = 128
+
+
+def inbox_capacity(clock: str) -> int | None:
+    """Per-subscription inbox bound: none in lockstep (every message matters), else bounded."""
+    return None if clock == "lockstep" else REALTIME_INBOX
+
+
+class _Section(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    finger: str = DEFAULT_FINGER  # the finger chunk of the stream keys
+
+
+class SensorConfig(_Section, frozen=True, kw_only=True):
+    """The sensor service: simulated frames from the arm's contact, or a replay."""
+
+    source: str = "sim"  # "sim" or "replay"
+    replay: str = ""  # dataset directory, real recordings, a Penn/slide file or an .mcap
+    trial: str = ""  # which trial of a dataset to replay ("" = the first)
+    rate_hz: Annotated[float, Meta(ge=0.0)] = 100.0  # replay pace; 0 = as fast as possible
+    loop: bool = False  # replay again from the start when the source ends
+    sensor_seed: Annotated[int, Meta(ge=0)] = 0  # the simulated sensor (the dataset's seed)
+    rest_frames: Annotated[int, Meta(ge=1)] = REST_FRAMES  # averaged into the rest baseline
+
+    def __post_init__(self) -> None:
+        if self.source not in ("sim", "replay"):
+            raise ValueError(f"sensor source {self.source!r}; expected sim or replay")
+        if self.source == "replay" and not self.replay:
+            raise ValueError("sensor source replay needs `replay` (a path)")
+
+
+class PredictorConfig(_Section, frozen=True, kw_only=True):
+    """The predictor service: which registry and models to serve."""
+
+    registry: str = DEFAULT_REGISTRY
+    models: list[str] = msgspec.field(default_factory=list)  # [] = every model in the registry
+    # "all": serve `models` at once; "trial": serve only each trial's model, loaded from the
+    # registry when the trial starts (campaigns over many models, one at a time)
+    serve: str = "all"
+
+    def __post_init__(self) -> None:
+        if self.serve not in ("all", "trial"):
+            raise ValueError(f"predictor serve {self.serve!r}; expected all or trial")
+
+
+class ControllerConfig(_Section, frozen=True, kw_only=True):
+    """The controller service: limits and watchdog of the eq. (11) stabilizer."""
+
+    max_pdc: Annotated[float, Meta(gt=0.0)] = 400.0  # tared Pdc it never presses beyond
+    max_speed: Annotated[float, Meta(gt=0.0)] = 0.1  # m/s
+    stale_ms: Annotated[float, Meta(gt=0.0)] = 30.0  # real time: no prediction this long -> safe
+    lockstep_stale_ms: Annotated[float, Meta(gt=0.0)] = 2000.0  # lockstep: physics waits
+    tick_ms: Annotated[float, Meta(gt=0.0)] = 5.0  # watchdog period
+    predictor: str = "predictor"  # the service whose liveliness token it watches
+
+
+class ArmConfig(_Section, frozen=True, kw_only=True):
+    """The arm service: the pybullet stand-in."""
+
+    command_timeout_s: Annotated[float, Meta(gt=0.0)] = 5.0  # lockstep: abort the trial after
+    hold_frames: Annotated[int, Meta(ge=1)] = 5  # real time: reuse a late command this long
+
+
+class StackConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    """Every service's section and the stack's clock."""
+
+    clock: str = "lockstep"
+    sensor: SensorConfig = msgspec.field(default_factory=SensorConfig)
+    predictor: PredictorConfig = msgspec.field(default_factory=PredictorConfig)
+    controller: ControllerConfig = msgspec.field(default_factory=ControllerConfig)
+    arm: ArmConfig = msgspec.field(default_factory=ArmConfig)
+
+    def __post_init__(self) -> None:
+        if self.clock not in CLOCKS:
+            raise ValueError(f"clock {self.clock!r}; expected one of {', '.join(CLOCKS)}")
+
+
+def load_stack_config(path: Path | None) -> StackConfig:
+    """Defaults, or the TOML file decoded strictly (a wrong key is a one-line ConfigError)."""
+    return load_config(StackConfig, path)

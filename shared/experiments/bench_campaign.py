@@ -1,0 +1,175 @@
+"""`slipguard bench campaign`: the cost of a campaign frame through the services against the
+in-process baseline, on the same trials in the same process.
+
+Runs a slice of the fixed-plane campaign in-process (a spawn pool) and through lockstep stacks
+(each frame crosses the arm, sensor, predictor and controller processes and the recording
+driver), checks that both store the same rows, and prints wall time per frame, the ratio, each
+service's CPU per frame (from /proc: what the messaging costs where) and what the full
+1,750-trial campaign would take at that rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from slipguard.errors import UserError
+from slipguard.experiments.campaigns import (
+    PlaneCampaign,
+    PlannedTrial,
+    ResultStore,
+    plane_trials,
+    run_in_process,
+    run_lockstep,
+)
+
+FULL_CAMPAIGN_FRAMES = 1_358_910  # frames of the committed 1,750-trial campaign (docs/report)
+SERVICES = ("arm", "sensor", "predictor", "controller")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One way of running the slice: wall time, frames, rows, CPU seconds per process kind."""
+
+    label: str
+    seconds: float
+    frames: int
+    rows: list[tuple]
+    cpu_s: dict[str, float]
+
+    @property
+    def ms_per_frame(self) -> float:
+        return self.seconds / self.frames * 1e3
+
+
+def _service_cpu() -> dict[int, tuple[str, float]]:
+    """pid -> (service, CPU seconds so far) of the running slipguard service processes."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out: dict[int, tuple[str, float]] = {}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        words = [a.decode(errors="replace") for a in args]
+        name = next((w for w in words if w in SERVICES), None)
+        if "slipguard" in words and name is not None:
+            out[int(pid)] = (name, (int(stat[11]) + int(stat[12])) / tick)
+    return out
+
+
+class CpuSampler:
+    """Samples the services' CPU twice a second while running (their processes end with the
+    stacks, so the last sample of each stands for it: at most 0.5 s of CPU unseen)."""
+
+    def __init__(self) -> None:
+        self._last: dict[int, tuple[str, float]] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(0.5):
+            self._last.update(_service_cpu())
+
+    def __enter__(self) -> CpuSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def by_service(self) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for name, cpu in self._last.values():
+            out[name] = out.get(name, 0.0) + cpu
+        return out
+
+
+def _rows(store: ResultStore) -> list[tuple]:
+    return sorted((r["trial"], r["dropped"], r["end"], r["frames"]) for r in store.rows())
+
+
+def _run(label: str, todo: list[PlannedTrial], registry: Path, n: int, lockstep: bool) -> Run:
+    store = ResultStore(Path(tempfile.mkdtemp(prefix="slipguard-bench-")) / label)
+    start = time.perf_counter()
+    cpu: dict[str, float] = {}
+    if lockstep:
+        with CpuSampler() as sampler:
+            run_lockstep(todo, registry, store, stacks=n, progress=False)
+        cpu = sampler.by_service()
+    else:
+        run_in_process(todo, registry, store, workers=n, progress=False)
+    seconds = time.perf_counter() - start
+    frames = sum(r["frames"] for r in store.rows())
+    return Run(label, seconds, frames, _rows(store), cpu)
+
+
+def bench_campaign(
+    registry: Path, objects: list[str], trials: int, workers: int, stacks: int
+) -> tuple[Run, Run]:
+    """The first `trials` plane trials of `objects` whose model the registry holds, in-process
+    and through the services."""
+    planned = plane_trials(PlaneCampaign(objects=objects, trials=1))
+    todo = [p for p in planned if (Path(registry) / p.spec.model).is_dir()][:trials]
+    if not todo:
+        raise UserError(f"{registry}: holds no model of a plane trial of {objects} "
+                         "(train them with slipguard experiment plane)")  # fmt: skip
+    base = _run("in-process", todo, registry, workers, lockstep=False)
+    stacked = _run("lockstep", todo, registry, stacks, lockstep=True)
+    if base.rows != stacked.rows:
+        raise RuntimeError("lockstep and in-process rows differ: unlike runs compared")
+    return base, stacked
+
+
+def report(base: Run, stacked: Run, workers: int, stacks: int) -> str:
+    """The benchmark's table (Markdown) and the full-campaign estimate."""
+    ratio = stacked.ms_per_frame / base.ms_per_frame
+    lines = [
+        f"{len(base.rows)} plane trials, {base.frames} frames; identical rows both ways",
+        "",
+        "| run | wall s | ms per frame |",
+        "|---|---|---|",
+        f"| in-process ({workers} workers) | {base.seconds:.1f} | {base.ms_per_frame:.2f} |",
+        f"| lockstep ({stacks} stacks) | {stacked.seconds:.1f} | {stacked.ms_per_frame:.2f} |",
+        "",
+        f"lockstep / in-process: {ratio:.2f}x per frame",
+    ]
+    if stacked.cpu_s:
+        per = ", ".join(f"{k} {v / stacked.frames * 1e3:.2f}" for k, v in stacked.cpu_s.items())
+        lines.append(f"lockstep CPU per frame (ms, all stacks' processes of each service): {per}")
+    for run in (base, stacked):
+        minutes = FULL_CAMPAIGN_FRAMES * run.ms_per_frame / 60e3
+        lines.append(f"full campaign's trials at the {run.label} rate: {minutes:.0f} min")
+    return "\n".join(lines)
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    if args.trials < 1 or args.workers < 1 or args.stacks < 1:
+        raise UserError("--trials, --workers and --stacks must be >= 1")
+    objects = [o.strip() for o in args.objects.split(",") if o.strip()]
+    base, stacked = bench_campaign(args.registry, objects, args.trials, args.workers, args.stacks)
+    print(report(base, stacked, args.workers, args.stacks))
+    return 0
+
+
+def add_parser(bsub: argparse._SubParsersAction) -> None:
+    """`slipguard bench campaign` (registered by slipguard.experiments.bench)."""
+    p = bsub.add_parser(
+        "campaign",
+        help="campaign cost per frame: through the services against in-process",
+        description=" ".join(__doc__.split("\n\n", 1)[1].split()),
+    )
+    p.add_argument("--registry", type=Path, default=Path("runs/plane/models"),
+                   help="the plane campaign's models (default runs/plane/models)")  # fmt: skip
+    p.add_argument("--objects", default="tape", help="objects, comma-separated (default tape)")
+    p.add_argument("--trials", type=int, default=12, help="trials timed (default 12)")
+    p.add_argument("--workers", type=int, default=2, help="in-process workers (default 2)")
+    p.add_argument("--stacks", type=int, default=2, help="lockstep stacks (default 2)")
+    p.set_defaults(run=run_bench)

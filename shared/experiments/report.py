@@ -1,0 +1,250 @@
+"""`slipguard report`: one Markdown report of the campaigns next to the paper's findings.
+
+Reads the stored campaigns (`slipguard experiment plane|partner|window`), re-makes their tables
+and figures, and checks each finding of the paper (§4.5, §4.6) against our numbers, saying
+plainly whether they agree.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from slipguard.constants import FRAME_HZ, TIP_STIFFNESS_N_PER_M, TRIAL_MAX_S
+from slipguard.experiments.campaigns import ResultStore
+
+# §4.5: Kruskal-Wallis p-values across horizons, per feature (the paper's numbers)
+PAPER_KRUSKAL_P = {
+    "spectral": 0.9563, "single": 0.1386, "delta": 0.04688, "complex": 0.0029,
+    "complex_delta": 0.0091,
+}  # fmt: skip
+ALPHA = 0.05
+
+
+def verdict(ok: bool | None) -> str:
+    """'agrees', 'does not agree', or n/a when our number is missing."""
+    return "n/a (not enough data)" if ok is None else ("agrees" if ok else "does not agree")
+
+
+def plane_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
+    """(paper's finding, our number, verdict) for §4.5."""
+    from slipguard.experiments import stats as st
+
+    summary = st.mean_std_over_objects(st.success_rates(rows))
+    kw = st.kruskal_by_feature(rows)
+    feats = st.feature_order({f for f, _ in summary})
+    learned = [f for f in feats if f != "spectral"]
+
+    def mean(f: str, taus) -> float:
+        vals = [summary[(f, t)].mean for t in taus if (f, t) in summary]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    taus = sorted({t for _, t in summary})
+    low, high = [t for t in taus if t < 10], [t for t in taus if t >= 10]
+    out = []
+    if low and high and learned:
+        diffs = {f: mean(f, high) - mean(f, low) for f in learned}
+        text = ", ".join(f"{f} {d * 100:+.0f} points" for f, d in diffs.items())
+        known = [d for d in diffs.values() if d == d]
+        out.append(("Success rises with tau_f, above all for tau_f >= 10, for every learned "
+                    "feature (Fig. 11, 13)", f"mean success tau>=10 minus tau<10: {text}",
+                    verdict(all(d > 0 for d in known) if known else None)))  # fmt: skip
+    if "spectral" in kw:
+        p = kw["spectral"].p
+        out.append(("The spectral classifier is unaffected by tau_f (KW p = 0.9563)",
+                    f"KW p = {p:.3g}", verdict(None if p != p else p > ALPHA)))  # fmt: skip
+    if "spectral" in feats and high and learned:
+        spec = mean("spectral", high)
+        best = max(learned, key=lambda f: mean(f, high))
+        out.append(("For tau_f >= 10 the predictors match or beat the spectral classifier",
+                    f"best learned ({best}) {mean(best, high):.0%} vs spectral {spec:.0%}",
+                    verdict(mean(best, high) >= spec)))  # fmt: skip
+    for f in learned:
+        if f in kw and f in PAPER_KRUSKAL_P:
+            ours, theirs = kw[f].p, PAPER_KRUSKAL_P[f]
+            same = None if ours != ours else (ours < ALPHA) == (theirs < ALPHA)
+            out.append((f"KW across horizons for {f}: p = {theirs:g} "
+                        f"({'significant' if theirs < ALPHA else 'not significant'})",
+                        f"p = {ours:.3g}", verdict(same)))  # fmt: skip
+    return out
+
+
+def partner_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
+    """(paper's finding, our number, verdict) for §4.6."""
+    from slipguard.experiments import stats as st
+
+    out = []
+    spectral = [r for r in rows if r["feature"] == "spectral"]
+    learned = [r for r in rows if r["feature"] != "spectral"]
+    if spectral and learned:
+        ds, dl = st.drop_rate(spectral), st.drop_rate(learned)
+        out.append(("The spectral controller fails with the partner; the predictors succeed",
+                    f"drop rate spectral {ds:.0%}, learned {dl:.0%}",
+                    verdict(ds > dl)))  # fmt: skip
+    pairs = [(r["tau"], r["reaction_s"]) for r in learned if r.get("reaction_s") is not None]
+    if len({t for t, _ in pairs}) >= 2:
+        t, v = np.array(pairs, float).T
+        slope = float(np.polyfit(t, v, 1)[0])
+        out.append(("Larger tau_f shortens the response to the partner's moves",
+                    f"reaction time vs tau_f: {slope * 1e3 * 10:+.1f} ms per 10 frames",
+                    verdict(slope < 0)))  # fmt: skip
+    return out
+
+
+def exit_delays(store: ResultStore, rows: list[dict]) -> dict[tuple[str, int], list[int]]:
+    """Per (feature, tau_f): frames from the exit's start to the first slip said (the
+    controller's first stabilize frame), over the trials that reached it."""
+    delays: dict[tuple[str, int], list[int]] = {}
+    for r in rows:
+        mode = store.trace(r["trial"])["mode"].tolist()
+        if "exit" in mode and "stabilize" in mode:
+            delays.setdefault((r["feature"], r["tau"]), []).append(
+                mode.index("stabilize") - mode.index("exit")
+            )
+    return delays
+
+
+def median_delay(delays: dict[tuple[str, int], list[int]]) -> float:
+    """The median over every cell's trials (NaN without any)."""
+    return float(np.median(np.concatenate(list(delays.values())))) if delays else math.nan
+
+
+def plane_why(rows: list[dict], delays: dict[tuple[str, int], list[int]]) -> str:
+    """Numbers that explain the plane results: how soon after the exit slip is first said,
+    and how trials end (a reaction of a frame or two leaves tau_f nothing to add)."""
+    lines = ["| feature | tau_f | frames from the exit to the first slip said (median) | "
+             "trials |", "|---|---|---|---|"]  # fmt: skip
+    for (f, t), d in sorted(delays.items()):
+        lines.append(f"| {f} | {t} | {np.median(d):.0f} | {len(d)} |")
+    overall = median_delay(delays)
+    ends: dict[str, int] = {}
+    for r in rows:
+        ends[r["end"].split(":")[0]] = ends.get(r["end"].split(":")[0], 0) + 1
+    capped = sum(r["frames"] >= FRAME_HZ * TRIAL_MAX_S for r in rows)
+    return (
+        "### plane: why, where we can tell\n\n"
+        "The exit is a random step of the arm's velocity: nothing in the frames before it "
+        "announces it, so no horizon can see it coming. Once it starts, the pad comes off a "
+        f"stiff contact (tip {TIP_STIFFNESS_N_PER_M:g} N/m in series with the object) and "
+        "the signal changes at once: over all cells the models say slip a median "
+        f"{overall:g} frame(s) into the exit (1 is the least a reaction can take; per cell "
+        "below). A longer horizon could only pay if the models reacted later than the object "
+        "can afford: the reaction window (next section, when measured) shows how late that "
+        "is per object.\n\n"
+        + "\n".join(lines)
+        + f"\n\nHow trials ended: {ends}; {capped} of {len(rows)} ran for 10 s or more (slip "
+        "kept being said while the object was held at the pressure limit)."
+    )
+
+
+def window_why(window: Path, plane_rows: list[dict], model_delay: float) -> str:
+    """The reaction-window trials (`slipguard experiment window`) next to the campaign: the
+    success a sustained response reaches per reaction delay, and how soon the models react."""
+    from slipguard.experiments.window import window_table, window_table_md
+
+    rows = ResultStore(window, readonly=True).rows()
+    if not rows:
+        return f"### plane: reaction window\n\nNo window trials stored in {window}."
+    table = window_table(rows)
+
+    def held(d: int) -> str:
+        h, n = (
+            sum(table[k][0] for k in table if k[1] == d),
+            sum(table[k][1] for k in table if k[1] == d),
+        )
+        return f"{h}/{n} ({100 * h / n:.0f} %) at d = {d}"
+
+    delays = sorted({d for _, d in table})
+    ours = sum(not r["dropped"] for r in plane_rows)
+    earliest = delays[0]
+    verdict = (
+        "so no model reacts later than the earliest possible reaction to an unannounced exit, "
+        "and a longer horizon has nothing to win here: the detectors are already as early as "
+        "a predictor could be. The paper's horizon effect needs a disturbance whose onset a "
+        "predictor can see before the slip (a slower, compliant release), which this exit is "
+        "not"
+        if model_delay <= earliest
+        else "so a model reacting earlier could still gain"
+    )
+    return (
+        "### plane: reaction window (how late may the controller react?)\n\n"
+        "`slipguard experiment window`: the campaign's exits and seeds with a scripted trigger "
+        "in place of a model: eq. (11) starts d frames into the exit and stays on (d = 1: the "
+        "second exit frame says slip, as the models do). Held / trials:\n\n"
+        + window_table_md(rows)
+        + f"\n\nA sustained response holds {'; '.join(held(d) for d in delays[:3])}; the "
+        f"campaign's models held {ours}/{len(plane_rows)} "
+        f"({100 * ours / len(plane_rows):.0f} %), reacting a median {model_delay:g} frame(s) "
+        f"into the exit, {verdict}."
+    )
+
+
+def findings_md(findings: list[tuple[str, str, str]]) -> str:
+    lines = ["| the paper found | we measure | verdict |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in findings]
+    return "\n".join(lines)
+
+
+def write_report(
+    plane: Path | None, partner: Path | None, out: Path, window: Path | None = None
+) -> Path:
+    """The report (Markdown, figures beside it) of whichever campaigns are stored."""
+    from slipguard.cli.experiment import partner_report, plane_report
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    parts = ["# Grip stabilization on the simulated rig: our campaigns next to the paper",
+             "Regenerate with `slipguard report` after `slipguard experiment plane`, "
+             "`slipguard experiment partner` and `slipguard experiment window` (all "
+             "resumable)."]  # fmt: skip
+    for name, root, section, findings in (
+        ("plane", plane, plane_report, plane_findings),
+        ("partner", partner, partner_report, partner_findings),
+    ):
+        if root is None or not (root / "results.jsonl").exists():
+            parts.append(f"## {name}: no stored campaign at {root}")
+            continue
+        store = ResultStore(root, readonly=True)  # a running campaign may be appending
+        rows = [r for r in store.rows() if r["scenario"] == name]
+        if not rows:
+            parts.append(f"## {name}: no trials stored yet in {root}")
+            continue
+        body = section(store)
+        for png in sorted(root.glob("*.png")):  # the report travels with its figures
+            shutil.copyfile(png, out.parent / f"{name}_{png.name}")
+            body = body.replace(f"]({png.name})", f"]({name}_{png.name})")
+        parts += [body.replace("# ", "## ", 1), f"### {name}: paper vs ours",
+                  findings_md(findings(rows))]  # fmt: skip
+        if name == "plane":
+            delays = exit_delays(store, rows)
+            parts.append(plane_why(rows, delays))
+            if window is not None and (window / "results.jsonl").exists():
+                parts.append(window_why(window, rows, median_delay(delays)))
+    out.write_text("\n\n".join(parts) + "\n")
+    return out
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard report`."""
+    p = sub.add_parser(
+        "report",
+        help="one Markdown report of the stored campaigns next to the paper's findings",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument("--plane", type=Path, default=Path("runs/plane/plane"), help="plane store")
+    p.add_argument("--partner", type=Path, default=Path("runs/partner/partner"),
+                   help="partner store")  # fmt: skip
+    p.add_argument("--window", type=Path, default=Path("runs/window/window"),
+                   help="reaction-window store (`slipguard experiment window`)")  # fmt: skip
+    p.add_argument("--out", type=Path, default=Path("runs/report.md"), help="report file")
+    p.set_defaults(run=lambda args: _run(args))
+
+
+def _run(args: argparse.Namespace) -> int:
+    path = write_report(args.plane, args.partner, args.out, args.window)
+    print(path.read_text())
+    print(f"report: {path}")
+    return 0

@@ -1,0 +1,41 @@
+"""Bring a planned stack up and hand back a session that sees it (demo, campaigns, tests).
+
+One rule for every caller: start the processes, open a session that cannot fail while a service
+is still importing (a peer that dials every listener and keeps retrying in the background; a
+client's open would give up after its connect timeout), and wait until every service's
+liveliness token is there. The wait has no fixed limit by default: on a busy machine a service
+may take 20 s to import; a service that exits early ends the wait with its last line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import TextIO
+
+import zenoh
+
+from slipguard.stack.launcher import Launcher, Plan, launcher_config
+
+
+@contextlib.contextmanager
+def stack_up(
+    plan: Plan, *, out: TextIO | None = None, grace_s: float = 5.0, ready_s: float | None = None
+) -> Iterator[tuple[Launcher, zenoh.Session]]:
+    """The plan's processes running and ready, and a session on their bus, for a `with`.
+
+    On leaving, the processes are stopped; their exit codes are `launcher.codes` then.
+    `ready_s` bounds the readiness wait (None: as long as every process lives).
+    """
+    launcher = Launcher(plan, out=out, grace_s=grace_s)
+    launcher.start()
+    try:
+        with zenoh.open(launcher_config(plan)) as session:
+            sub = launcher.watch(session)
+            try:
+                launcher.wait_ready(ready_s)
+                yield launcher, session
+            finally:
+                sub.undeclare()
+    finally:
+        launcher.stop()

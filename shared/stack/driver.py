@@ -1,0 +1,180 @@
+"""Run trials on a running stack: a TrialSpec to every service, then the arm's TrialResult.
+
+The driver is a tool, not a service (no liveliness token). It sends the spec as a query to the
+sensor, predictor and controller (each resets for the trial and replies), then to the arm
+(which builds the scenario and starts stepping), and waits for the result. With `record`, it
+keeps every frame, prediction, command and arm state of the trial in `trace`: "bus" subscribes
+to the four streams (an independent observer: equality and real-time tests), "controller"
+asks the controller for its trace once the trial ended (one query instead of four
+subscriptions: campaigns).
+"""
+
+from __future__ import annotations
+
+import queue
+import secrets
+import threading
+import time
+
+import msgspec
+import zenoh
+
+from slipguard.bus.keys import Keys
+from slipguard.config.stack import DEFAULT_FINGER
+from slipguard.data.trace import Trace
+from slipguard.errors import UserError
+from slipguard.messages import (
+    ArmState,
+    BioTacFrame,
+    MessageError,
+    SensorBaseline,
+    SlipPrediction,
+    TrialResult,
+    TrialSpec,
+    TrialTrace,
+    VelocityCommand,
+    decode,
+    encode,
+)
+
+TRIAL_SERVICES = ("sensor", "predictor", "controller", "arm")  # reset order; the arm starts it
+QUERY_TIMEOUT_S = 20.0  # the arm builds a pybullet world before it replies
+SETTLE_S = 2.0  # at most, after the result, for the trial's last messages to arrive
+RECORD = ("bus", "controller")  # where a recording driver takes the trace from
+
+
+class TrialError(UserError, OSError):
+    """A trial could not run: a service refused it, did not answer, or no result came."""
+
+
+class StackDriver:
+    """Sends trials to the services on `session` under `keys` and collects their results."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        finger: str = DEFAULT_FINGER,
+        *,
+        record: str | None = None,
+    ) -> None:
+        if record not in (None, *RECORD):
+            raise ValueError(f"record must be one of {', '.join(RECORD)} or None, not {record!r}")
+        self.session, self.keys, self.record = session, keys, record
+        self._results: queue.Queue[TrialResult] = queue.Queue()
+        self._lock = threading.Lock()
+        self.trace = Trace()
+        self.spec: TrialSpec | None = None  # the last trial sent, with its attempt id
+        streams: list[tuple[str, type, str]] = [(keys.trial_result(), TrialResult, "result")]
+        if record == "bus":
+            streams += [
+                (keys.frame(finger), BioTacFrame, "frames"),
+                (keys.slip(finger), SlipPrediction, "predictions"),
+                (keys.cmd(finger), VelocityCommand, "commands"),
+                (keys.arm_state(), ArmState, "arm"),
+                (keys.baseline(finger), SensorBaseline, "baseline"),
+            ]
+        self._subs = [session.declare_subscriber(k, self._callback(t, f)) for k, t, f in streams]
+
+    def _callback(self, kind: type, field: str):
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                msg = decode(kind, sample.payload.to_bytes())
+            except MessageError:
+                return  # not ours to count: the services count what they reject
+            if field == "result":
+                self._results.put(msg)
+                return
+            with self._lock:
+                if field == "baseline":
+                    self.trace.baseline = msg
+                else:
+                    getattr(self.trace, field).append(msg)
+
+        return on_sample
+
+    def run(self, spec: TrialSpec, timeout_s: float | None = None) -> TrialResult:
+        """Run one trial and return how it ended (TrialError if it could not run). The spec
+        goes out with a fresh attempt id (`run`): only the result echoing it ends the wait."""
+        spec = msgspec.structs.replace(spec, run=secrets.randbits(63))
+        self.spec = spec
+        with self._lock:
+            self.trace = Trace()
+        while not self._results.empty():
+            self._results.get_nowait()
+        for service in TRIAL_SERVICES:
+            self._start(service, spec)
+        wait = timeout_s if timeout_s is not None else 30.0 + spec.max_frames * 0.05
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                result = self._results.get(timeout=max(deadline - time.monotonic(), 0.01))
+            except queue.Empty:
+                why = f"trial {spec.trial}: no result from the arm in {wait:g} s"
+                raise TrialError(why) from None
+            if (result.trial, result.run) == (spec.trial, spec.run):
+                break
+        if self.record:  # the last frame's messages travel other links than the result
+            settle = time.monotonic() + SETTLE_S
+            while True:
+                if self.record == "controller":
+                    self._take(self.fetch_trace())
+                if self._complete(result.frames, spec.model) or time.monotonic() > settle:
+                    break
+                time.sleep(0.005)
+        with self._lock:
+            self.trace.result = result
+        return result
+
+    def fetch_trace(self) -> Trace:
+        """The controller's trace of the last trial `run` sent (checked by its run id)."""
+        spec = self.spec
+        if spec is None:
+            raise TrialError("no trial was run: no trace to fetch")
+        replies = list(self.session.get(self.keys.trace(), timeout=QUERY_TIMEOUT_S))
+        if not replies:
+            raise TrialError(f"trial {spec.trial}: the controller did not answer for its trace")
+        reply = replies[0]
+        if reply.err is not None:
+            raise TrialError(f"trial {spec.trial}: {reply.err.payload.to_string()}")
+        try:
+            msg = decode(TrialTrace, reply.ok.payload.to_bytes())
+        except MessageError as err:
+            raise TrialError(f"trial {spec.trial}: the controller's trace: {err}") from None
+        if (msg.trial, msg.run) != (spec.trial, spec.run):
+            why = f"the controller's trace is of trial {msg.trial} (run {msg.run})"
+            raise TrialError(f"trial {spec.trial}: {why}")
+        return Trace.of(msg)
+
+    def _take(self, trace: Trace) -> None:
+        with self._lock:
+            self.trace = trace
+
+    def _complete(self, frames: int, model: str) -> bool:
+        """Every frame's arm state, BioTac frame and command recorded, and the followed
+        model's prediction for the last frame if its command answered one."""
+        with self._lock:
+            t = self.trace
+            if len(t.arm) < frames or len(t.frames) < frames or len(t.commands) < frames:
+                return False
+            last = next((c for c in t.commands if c.seq == frames - 1), None)  # the answer
+            if last is None:
+                return False
+            if last.mode in ("idle", "safe"):  # answered without a prediction
+                return True
+            return any(p.seq == frames - 1 and (not model or p.model == model)
+                       for p in reversed(t.predictions))  # fmt: skip
+
+    def _start(self, service: str, spec: TrialSpec) -> None:
+        key = self.keys.trial(service)
+        replies = list(self.session.get(key, payload=encode(spec), timeout=QUERY_TIMEOUT_S))
+        if not replies:
+            raise TrialError(f"trial {spec.trial}: {service} did not answer (is it running?)")
+        for reply in replies:
+            if reply.err is not None:
+                raise TrialError(f"trial {spec.trial}: {reply.err.payload.to_string()}")
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self._subs.clear()

@@ -1,0 +1,110 @@
+"""`slipguard demo`: the whole system in one command (README).
+
+Collects a small simulated dataset and trains two slip models on it (once; both are kept in
+`--out`), starts the four services as processes over zenoh, runs fixed-plane trials (§3.6)
+with the predictor (tau_f = 10 frames, 100 ms ahead) and with the detector (tau_f = 0) steering
+the controller, prints the success table and stops the stack.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+from tqdm import tqdm
+
+from slipguard.bus.keys import Keys, prefix_for
+from slipguard.messages import TrialResult
+from slipguard.stack.bringup import stack_up
+from slipguard.stack.driver import StackDriver
+from slipguard.stack.launcher import plan_stack, slipguard_stack
+from slipguard.trials import plane_trial
+
+PREDICTOR = "delta-forest-t10-S2"  # slipguard train --quick makes both
+DETECTOR = "delta-forest-t00-S2"
+DEMO_OBJECTS = ("box", "tape", "ball")  # the objects of `collect --quick`
+
+
+def prepare(out: Path) -> Path:
+    """The demo's model registry, made from a quick dataset the first time."""
+    from slipguard.config.files import QUICK_COLLECT
+    from slipguard.experiments.collect import collect
+    from slipguard.predictor.models import Registry
+    from slipguard.predictor.training.export import TrainingData
+    from slipguard.predictor.training.train import QUICK_TRAIN, plan_jobs, train_to_registry
+
+    registry = out / "models"
+    if {PREDICTOR, DETECTOR} <= set(Registry(registry).names()):
+        return registry
+    print(f"demo: collecting a quick dataset and training two models in {out} (once)")
+    collect(out / "dataset", seed=0, config=QUICK_COLLECT)
+    data = TrainingData(out / "dataset")
+    train_to_registry(plan_jobs(QUICK_TRAIN, data.objects), data, Registry(registry), 0, 2)
+    return registry
+
+
+def success_table(results: list[TrialResult]) -> str:
+    """Markdown: per model and object, trials held (not dropped) out of trials run."""
+    held: dict[str, dict[str, list[bool]]] = defaultdict(lambda: defaultdict(list))
+    for r in results:
+        held[r.model][r.object].append(not r.dropped)
+    lines = ["| controller follows | object | held / trials | success |", "|---|---|---|---|"]
+    for model, per_object in held.items():
+        role = "prediction, 100 ms" if model == PREDICTOR else "detection"
+        every = [h for hs in per_object.values() for h in hs]
+        for obj, hs in [*per_object.items(), ("all", every)]:
+            lines.append(
+                f"| {model} ({role}) | {obj} | {sum(hs)} / {len(hs)} | {sum(hs) / len(hs):.0%} |"
+            )
+    return "\n".join(lines)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    registry = prepare(args.out)
+    objects = [o.strip() for o in args.objects.split(",") if o.strip()]
+    plan = plan_stack(
+        slipguard_stack(clock=args.clock, registry=registry),
+        prefix=prefix_for("demo"),
+        router=args.router,
+    )
+    results: list[TrialResult] = []
+    with open(args.out / "stack.log", "w") as log, stack_up(plan, out=log) as (launcher, session):
+        print(f"demo: stack up ({len(plan.nodes)} processes), endpoint {plan.endpoint}")
+        driver = StackDriver(session, Keys(plan.prefix))
+        jobs = [(m, o, k) for m in (PREDICTOR, DETECTOR) for o in objects
+                for k in range(args.trials)]  # fmt: skip
+        for i, (model, obj, k) in enumerate(tqdm(jobs, desc="trials", unit="trial")):
+            results.append(driver.run(plane_trial(i, obj, model, seed=args.seed + k)))
+        driver.close()
+    codes = launcher.codes
+    print()
+    print(success_table(results))
+    ends = defaultdict(int)
+    for r in results:
+        ends[r.end.split(":")[0]] += 1
+    print(f"\n{len(results)} trials ({dict(ends)}); stack log: {args.out / 'stack.log'}")
+    return 0 if all(rc == 0 for rc in codes.values()) else 1
+
+
+def add_subcommand(sub: argparse._SubParsersAction) -> None:
+    """`slipguard demo`."""
+    p = sub.add_parser(
+        "demo",
+        help="start the stack in simulation and run fixed-plane trials (prediction vs detection)",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="dataset, models, log")
+    p.add_argument("--objects", default=",".join(DEMO_OBJECTS), help="comma-separated objects")
+    p.add_argument("--trials", type=int, default=2, help="trials per object and model")
+    p.add_argument("--seed", type=int, default=0, help="first trial seed")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--router", action="store_true", help="a zenoh router, services as clients")
+    p.set_defaults(run=run_demo)
+
+
+if __name__ == "__main__":
+    from slipguard.cli import main
+
+    sys.exit(main(["demo", *sys.argv[1:]]))

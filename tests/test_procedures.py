@@ -1,0 +1,96 @@
+"""The data-collection controllers of §2.5 and §3.2: eq. (10) surveying and the trial phases."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from slipguard.constants import FRAME_HZ, STATIC_HOLD_S, X_PDC
+from slipguard.controller.procedures import (
+    CollectionProcedure,
+    Phase,
+    ProcedurePlan,
+    tangent_direction,
+)
+from slipguard.controller.survey import SurveyController, SurveyGains
+
+REST = np.array([3300.0] * 19 + [2040.0] * 22 + [800.0, 1940.0, 2040.0])
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+DOWN = np.array([0.0, 0.0, -1.0])  # the default approach: toward the object below
+
+
+def raw(tared_pdc: float) -> np.ndarray:
+    x = REST.copy()
+    x[X_PDC] += tared_pdc
+    return x
+
+
+@given(st.floats(-300, 300), st.floats(0, 1e-3), st.floats(0, 1e-5), st.floats(1e-3, 0.1))
+def test_the_survey_correction_follows_the_pressure_error_along_the_normal(pdc, kp, kd, limit):
+    ctl = SurveyController(50.0, SurveyGains(kp=kp, kd=kd, max_correction=limit))
+    v_des = np.array([0.01, 0.02, 0.0])
+    v = ctl.command(pdc, DOWN, v_des)
+    correction = (v - v_des) @ DOWN
+    np.testing.assert_allclose(v - v_des, correction * DOWN, atol=1e-15)  # only along N
+    assert abs(correction) <= limit + 1e-15
+    # first call: no derivative yet, so the sign is the error's (press on when too light)
+    assert correction == pytest.approx(np.clip(kp * (50.0 - pdc), -limit, limit), abs=1e-15)
+
+
+def test_the_derivative_term_damps_a_rising_pressure():
+    ctl = SurveyController(50.0, SurveyGains(kp=0.0, kd=1e-4, max_correction=1.0))
+    ctl.command(10.0, DOWN, np.zeros(3))
+    v = ctl.command(20.0, DOWN, np.zeros(3))  # error fell by 10 counts in one frame
+    assert (v @ DOWN) == pytest.approx(1e-4 * -10.0 * FRAME_HZ)
+    with pytest.raises(ValueError, match="non-negative"):
+        SurveyGains(kp=-1.0)
+
+
+@given(st.lists(st.floats(-1, 1), min_size=3, max_size=3), st.floats(-np.pi, np.pi))
+def test_a_tangent_direction_is_a_unit_vector_orthogonal_to_the_normal(n, angle):
+    normal = np.asarray(n)
+    if np.linalg.norm(normal) < 1e-3:
+        return
+    normal = normal / np.linalg.norm(normal)
+    t = tangent_direction(normal, angle)
+    assert np.linalg.norm(t) == pytest.approx(1.0) and abs(t @ normal) < 1e-9
+
+
+def run(proc: CollectionProcedure, pdcs: list[float]) -> list[tuple[Phase, np.ndarray]]:
+    out = []
+    for p in pdcs:
+        v = proc.step(raw(p), IDENTITY)
+        out.append((proc.phase, v))
+    return out
+
+
+@pytest.mark.parametrize("procedure", ["slip", "static"])
+def test_a_trial_rests_approaches_settles_surveys_and_retreats(procedure):
+    plan = ProcedurePlan(procedure, target_pdc=50.0, survey_speed=0.04, survey_angle=0.3)
+    proc = CollectionProcedure(plan)
+    rest = run(proc, [0.0] * plan.rest_frames)
+    assert all(v.tolist() == [0.0] * 3 for _, v in rest) and proc.phase == Phase.APPROACH
+    np.testing.assert_allclose(proc.baseline, REST)
+    ((_, v),) = run(proc, [0.0])  # no contact yet: press on along the approach direction
+    assert v @ DOWN > 0
+    settle = run(proc, [50.0] * plan.settle_frames)
+    assert proc.phase == Phase.SURVEY and proc.reached_target
+    assert [p for p, _ in settle][:-1] == [Phase.APPROACH] * (plan.settle_frames - 1)
+    hold = plan.survey_s if procedure == "slip" else STATIC_HOLD_S
+    survey = run(proc, [50.0] * int(round(hold * FRAME_HZ)))
+    speeds = [np.linalg.norm(v - (v @ DOWN) * DOWN) for _, v in survey[:-1]]
+    want = plan.survey_speed if procedure == "slip" else 0.0
+    np.testing.assert_allclose(speeds, want, atol=1e-12)  # tangential |v| = survey speed
+    assert proc.phase == Phase.RETREAT
+    retreat = run(proc, [0.0] * plan.retreat_frames)
+    np.testing.assert_allclose(retreat[0][1], -plan.retreat_speed * DOWN)
+    assert proc.done
+
+
+def test_a_target_never_reached_retreats_after_the_approach_timeout():
+    plan = ProcedurePlan("slip", target_pdc=80.0, approach_timeout_s=0.2)
+    proc = CollectionProcedure(plan)
+    run(proc, [0.0] * plan.rest_frames + [5.0] * (int(0.2 * FRAME_HZ) + 1))
+    assert proc.phase == Phase.RETREAT and not proc.reached_target
+    with pytest.raises(ValueError, match="procedure"):
+        ProcedurePlan("wiggle", target_pdc=50.0)

@@ -1,0 +1,155 @@
+"""The service classes through a fake shell (slipguard.testing.fake_shell): their join, real-time
+and watchdog rules without a bus, processes or a clock to wait for (beyond a few ms)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from slipguard.config.stack import StackConfig
+from slipguard.controller.service import ControllerService
+from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction
+from slipguard.testing.fake_shell import FakeShell
+from slipguard.trials import plane_trial
+
+FINGER = "index"
+MODEL = "delta-forest-t10-S2"
+BASE = np.array([3300.0] * 19 + [2040.0] * 22 + [800.0, 1940.0, 2040.0])
+STALE_S = 0.06  # twice the real-time stale_ms (30 ms): enough to be stale, however slow
+
+
+def arm(seq: int) -> ArmState:
+    return ArmState(seq=seq, stamp_ns=seq, joints=[0.0] * 7, tip_position=[0.0] * 3,
+                    tip_orientation=[0.0, 0.0, 0.0, 1.0], tip_velocity=[0.0] * 3)  # fmt: skip
+
+
+def frame(seq: int) -> BioTacFrame:
+    x = BASE.astype(int)
+    return BioTacFrame(seq=seq, stamp_ns=seq, electrodes=x[:19].tolist(), pac=x[19:41].tolist(),
+                       pdc=int(x[41]), tdc=int(x[42]), tac=int(x[43]))  # fmt: skip
+
+
+def pred(seq: int) -> SlipPrediction:
+    return SlipPrediction(seq=seq, stamp_ns=seq, model=MODEL, horizon_frames=10,
+                          probability=0.1, slip=False)  # fmt: skip
+
+
+class Controller:
+    """A ControllerService on a fake shell, in a trial of `frames` frames, baseline known."""
+
+    def __init__(self, clock: str, frames: int = 50) -> None:
+        self.shell = FakeShell()
+        self.service = ControllerService(self.shell, StackConfig(clock=clock))
+        k = self.shell.keys
+        self.key_cmd = k.cmd(FINGER)
+        self.spec = plane_trial(0, "box", MODEL, seed=0, max_frames=frames)
+        self.shell.ask(k.trial("controller"), self.spec)
+        self.shell.deliver(k.baseline(FINGER), SensorBaseline(stamp_ns=0, values=BASE.tolist(),
+                                                              frames=20))  # fmt: skip
+
+    def give(self, seq: int, *, prediction: bool = True) -> None:
+        k = self.shell.keys
+        self.shell.deliver(k.arm_state(), arm(seq))
+        self.shell.deliver(k.frame(FINGER), frame(seq))
+        if prediction:
+            self.shell.deliver(k.slip(FINGER, MODEL), pred(seq))
+
+    def answered(self) -> list[tuple[int, str]]:
+        return [(c.seq, c.mode) for c in self.shell.sent(self.key_cmd)]
+
+    def superseded(self) -> int:
+        return self.shell.counters.get(self.key_cmd, "superseded")
+
+
+def test_lockstep_answers_every_frame_once_its_three_inputs_are_in():
+    c = Controller("lockstep")
+    k = c.shell.keys
+    c.shell.deliver(k.frame(FINGER), frame(0))
+    c.shell.deliver(k.slip(FINGER, MODEL), pred(0))
+    assert c.answered() == []  # the arm state is missing
+    c.shell.deliver(k.arm_state(), arm(0))
+    for seq in range(1, 5):
+        c.give(seq)
+    assert [s for s, _ in c.answered()] == [0, 1, 2, 3, 4]
+    assert c.superseded() == 0
+
+
+def test_real_time_answers_only_the_newest_complete_frame_of_a_backlog():
+    c = Controller("realtime")
+    c.give(0)
+    c.shell.waiting = 1  # a backlog: more input is already in the inbox
+    for seq in range(1, 9):
+        c.give(seq)
+    assert [s for s, _ in c.answered()] == [0]  # taken in, not answered yet
+    c.shell.waiting = 0
+    c.shell.tick()  # the inbox is empty now (the watchdog's tick looks too): answer the newest
+    assert [s for s, _ in c.answered()] == [0, 8]
+    assert c.superseded() == 7
+
+
+def test_real_time_gives_up_a_frame_whose_prediction_a_later_complete_frame_overtook():
+    c = Controller("realtime")
+    c.give(0, prediction=False)
+    c.give(1)
+    assert [s for s, _ in c.answered()] == [1] and c.superseded() == 1
+
+
+def test_the_watchdog_enters_safe_mode_only_while_a_frame_waits_for_its_prediction():
+    c = Controller("realtime", frames=3)
+    c.give(0)
+    c.give(1, prediction=False)  # frame 1 waits
+    time.sleep(STALE_S)
+    c.shell.tick()
+    assert c.answered()[-1][1] == "safe" and c.shell.state["safe_reason"] == "stale predictions"
+    c.shell.deliver(c.shell.keys.slip(FINGER, MODEL), pred(1))  # fresh again: safe mode ends
+    c.give(2)  # the trial's last frame, answered
+    assert c.answered()[-1] == (2, c.service.ctl.mode) and c.service.ctl.mode != "safe"
+    sent = len(c.answered())
+    time.sleep(STALE_S)  # no frame waits: the end of the predictions is not a stale predictor
+    c.shell.tick()
+    assert len(c.answered()) == sent
+
+
+def test_frames_the_arm_ended_the_trial_before_are_counted_superseded():
+    c = Controller("realtime", frames=10)
+    for seq in range(4):
+        c.give(seq)
+    result = c.spec.trial, c.spec.run
+    from slipguard.messages import TrialResult
+
+    c.shell.deliver(c.shell.keys.trial_result(), TrialResult(
+        trial=result[0], object="box", model=MODEL, frames=6, dropped=False, end="max_frames",
+        pinned_force=0.0, run=result[1]))  # fmt: skip
+    assert c.service.ctl is None and c.superseded() == 2  # frames 4 and 5 never answered
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_a_trace_query_before_any_trial_is_a_one_line_refusal(clock):
+    shell = FakeShell()
+    ControllerService(shell, StackConfig(clock=clock))
+    with pytest.raises(ValueError, match="no trial has started"):
+        shell.ask(shell.keys.trace())
+
+
+def test_a_real_time_predictor_skips_inference_for_a_frame_a_newer_one_waits_behind(
+    quick_registry,
+):
+    from slipguard.config.stack import PredictorConfig
+    from slipguard.predictor.service import PredictorService
+
+    shell = FakeShell()
+    config = StackConfig(clock="realtime", predictor=PredictorConfig(
+        registry=str(quick_registry), models=[MODEL]))  # fmt: skip
+    PredictorService(shell, config)
+    k = shell.keys
+    shell.ask(k.trial("predictor"), plane_trial(0, "box", MODEL, seed=0))
+    shell.deliver(k.baseline(FINGER), SensorBaseline(stamp_ns=0, values=BASE.tolist(), frames=20))
+    shell.deliver(k.frame(FINGER), frame(0))
+    shell.waiting = 3  # newer frames already wait: this one only feeds the features
+    shell.deliver(k.frame(FINGER), frame(1))
+    shell.waiting = 0
+    shell.deliver(k.frame(FINGER), frame(2))
+    assert [p.seq for p in shell.sent(k.slip(FINGER, MODEL))] == [0, 2]
+    assert shell.counters.get(k.frame(FINGER), "superseded") == 1
