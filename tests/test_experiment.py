@@ -18,7 +18,6 @@ from slipguard.experiments.bench_campaign import report as bench_report
 from slipguard.experiments.campaigns import (
     PartnerCampaign,
     PlaneCampaign,
-    ResultStore,
     ensure_models,
     partner_trials,
     plane_trials,
@@ -27,6 +26,7 @@ from slipguard.experiments.campaigns import (
 )
 from slipguard.experiments.report import write_report
 from slipguard.experiments.stats import PARTNER_METRICS, partner_summary, success_rates
+from slipguard.experiments.store import ResultStore
 
 pytestmark = [pytest.mark.stack, pytest.mark.slow]
 

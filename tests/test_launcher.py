@@ -26,7 +26,9 @@ from slipguard.stack.launcher import (
     plan_stack,
 )
 from slipguard.testing.heartbeat import rest_frame
-from slipguard.tools.status import absolute_key, describe, format_status
+from slipguard.tools.bus import absolute_key
+from slipguard.tools.echo import describe
+from slipguard.tools.status import format_status
 
 pytestmark = pytest.mark.stack
 WAIT_S = 40.0  # generous: the machine is shared; no test asserts a duration

@@ -33,6 +33,7 @@ from slipguard.predictor.training.export import (
     model_name,
 )
 from slipguard.tactile.features import make_feature
+from slipguard.tools.bus import tool_session
 from slipguard.tools.models import (
     ModelQueryFailed,
     add_subcommand,
@@ -44,7 +45,6 @@ from slipguard.tools.models import (
     rollback_model,
     swap_model,
 )
-from slipguard.tools.status import tool_session
 
 FOREST = {"n_estimators": 10, "max_leaf_nodes": 64}
 TIMEOUT = 20.0  # generous: the machine is shared; no test asserts a duration

@@ -7,8 +7,9 @@ import sys
 
 import numpy as np
 
-from slipguard.experiments.campaigns import PlaneCampaign, ResultStore, plane_trials
+from slipguard.experiments.campaigns import PlaneCampaign, plane_trials
 from slipguard.experiments.report import window_why
+from slipguard.experiments.store import ResultStore
 from slipguard.experiments.window import (
     WindowCampaign,
     run_window_trial,

@@ -48,6 +48,7 @@ from slipguard.constants import (
     PAC_PER_FRAME,
 )
 from slipguard.data.dataset import Trial
+from slipguard.markdown import md_table
 from slipguard.tactile.labels import displacement_per_frame
 
 REST_WINDOW = 100  # frames of the leading rest run used for rest statistics (1 s)
@@ -283,19 +284,14 @@ def verdict(sim: dict, real: dict) -> tuple[str, str]:
 
 def realism_table(sim_stats: dict, real_stats: dict) -> str:
     """Markdown table: one row per statistic, sim next to real, ratio and a within-range verdict."""
-    lines = [
-        "| statistic | frames | unit | sim median [min, max] (trials) | "
-        "real median [min, max] (trials) | sim/real | sim within real range |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    header = ["statistic", "frames", "unit", "sim median [min, max] (trials)",
+              "real median [min, max] (trials)", "sim/real", "sim within real range"]  # fmt: skip
+    rows = []
     for stat in STATS:
         sim, real = sim_stats[stat.name], real_stats[stat.name]
-        ratio, within = verdict(sim, real)
-        lines.append(
-            f"| {stat.name} | {stat.frames} | {stat.unit} | {_cell(sim)} | "
-            f"{_cell(real)} | {ratio} | {within} |"
-        )
-    return "\n".join(lines) + "\n"
+        rows.append([stat.name, stat.frames, stat.unit, _cell(sim), _cell(real),
+                     *verdict(sim, real)])  # fmt: skip
+    return md_table(header, rows) + "\n"
 
 
 def definitions() -> str:

@@ -32,7 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("slipguard.stack.launcher",
            "start the stack on this machine as separate processes over zenoh"),
     "status": ("slipguard.tools.status", "list the live services and their health counters"),
-    "echo": ("slipguard.tools.status",
+    "echo": ("slipguard.tools.echo",
              "print the messages on a key expression, decoded by the key's message type"),
     "sensor": ("slipguard.sensor.service",
                "publish BioTac frames: simulated from the arm's contact, or replayed"),
@@ -73,7 +73,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     loaded: set[str] = set()
     if wanted in COMMANDS:
         module = importlib.import_module(COMMANDS[wanted][0])
-        module.add_subcommand(sub)  # may define several commands (status and echo)
+        module.add_subcommand(sub)
         loaded = set(sub.choices)
     for name, (_, help_) in COMMANDS.items():
         if name not in loaded:

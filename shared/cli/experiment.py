@@ -24,7 +24,6 @@ from slipguard.experiments.campaigns import (
     QUICK_PLANE,
     PartnerCampaign,
     PlaneCampaign,
-    ResultStore,
     ensure_models,
     partner_trials,
     plane_trials,
@@ -32,6 +31,7 @@ from slipguard.experiments.campaigns import (
     run_lockstep,
     run_pool,
 )
+from slipguard.experiments.store import ResultStore
 
 
 def plane_report(store: ResultStore) -> str:

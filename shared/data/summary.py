@@ -4,18 +4,15 @@ from __future__ import annotations
 
 from typing import Any
 
+from slipguard.markdown import md_table
+
 
 def summary_table(manifest: dict[str, Any]) -> str:
     """Per-procedure trial, frame and label counts, and the kinematic-label disagreement."""
-    rows = [
-        "| procedure | trials | reached target | frames | contact | slip | static | "
-        "true slip | label != truth |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for procedure, s in manifest.get("summary", {}).items():
-        rows.append(
-            f"| {procedure} | {s['trials']} | {s['reached_target']} | {s['frames']} | "
-            f"{s['contact']} | {s['slip']} | {s['static']} | {s['true_slip']} | "
-            f"{100 * s['disagreement']:.1f}% |"
-        )
-    return "\n".join(rows)
+    header = ["procedure", "trials", "reached target", "frames", "contact", "slip", "static",
+              "true slip", "label != truth"]  # fmt: skip
+    return md_table(header, (
+        [procedure, s["trials"], s["reached_target"], s["frames"], s["contact"], s["slip"],
+         s["static"], s["true_slip"], f"{100 * s['disagreement']:.1f}%"]
+        for procedure, s in manifest.get("summary", {}).items()
+    ))  # fmt: skip

@@ -26,6 +26,7 @@ from sklearn.ensemble import RandomForestClassifier
 from tqdm import tqdm
 
 from slipguard.errors import UserError
+from slipguard.markdown import md_table
 from slipguard.predictor.classifiers import FOREST_DEFAULTS
 from slipguard.predictor.models import ModelCard
 from slipguard.predictor.runtime import BoundSession, SlipModel, StreamingPredictor, open_session
@@ -201,16 +202,30 @@ def predict_markdown(bench: PredictBench) -> str:
         f"{bench.params}). Feature streaming alone: median {bench.features_only.median_us:.1f} us."
         " Frames back to back (warm caches); cold: 64 MB touched between frames.",
         "",
-        "| served | ONNX median us | ONNX p99 us | sklearn median us | sklearn p99 us | speed-up "
-        "| max dp |",
-        "|---|---|---|---|---|---|---|",
+        md_table(
+            [
+                "served",
+                "ONNX median us",
+                "ONNX p99 us",
+                "sklearn median us",
+                "sklearn p99 us",
+                "speed-up",
+                "max dp",
+            ],
+            (
+                [
+                    r["case"],
+                    f"{r['ours'].median_us:.1f}",
+                    f"{r['ours'].p99_us:.1f}",
+                    f"{r['sklearn'].median_us:.0f}",
+                    f"{r['sklearn'].p99_us:.0f}",
+                    f"{r['speedup']:.0f}x",
+                    f"{r['max_dp']:.1e}",
+                ]
+                for r in bench.rows
+            ),
+        ),
     ]
-    for r in bench.rows:
-        o, s = r["ours"], r["sklearn"]
-        lines.append(
-            f"| {r['case']} | {o.median_us:.1f} | {o.p99_us:.1f} | {s.median_us:.0f} | "
-            f"{s.p99_us:.0f} | {r['speedup']:.0f}x | {r['max_dp']:.1e} |"
-        )
     lines += ["", *(f"{r['case']}: speed-up {r['speedup']:.0f}x" for r in bench.rows)]
     return "\n".join(lines)
 
@@ -320,19 +335,34 @@ def forest_size_markdown(rows: list[SizeRow], feature: str = "delta", tau: int =
         "most trees. "
         "Latency: ONNX only, one frame per run, single thread.",
         "",
-        "| setting | trees | nodes | ONNX MB | median us | p99 us | S3 F1 | dF1 | "
-        + " | ".join(f"F1 {o}" for o in objects)
-        + " |",
-        "|---|---|---|---|---|---|---|---|" + "---|" * len(objects),
+        md_table(
+            [
+                "setting",
+                "trees",
+                "nodes",
+                "ONNX MB",
+                "median us",
+                "p99 us",
+                "S3 F1",
+                "dF1",
+                *(f"F1 {o}" for o in objects),
+            ],
+            (
+                [
+                    _describe(r.params),
+                    r.trees,
+                    f"{r.nodes:,.0f}",
+                    f"{r.onnx_mb:.2f}",
+                    f"{r.latency.median_us:.1f}",
+                    f"{r.latency.p99_us:.1f}",
+                    f"{r.mean_f1:.3f}",
+                    f"{np.mean([r.f1[o] - ref.f1[o] for o in objects]):+.3f}",
+                    *(f"{r.f1[o]:.3f}" for o in objects),
+                ]
+                for r in rows
+            ),
+        ),
     ]
-    for r in rows:
-        d = float(np.mean([r.f1[o] - ref.f1[o] for o in objects]))
-        lines.append(
-            f"| {_describe(r.params)} | {r.trees} | {r.nodes:,.0f} | {r.onnx_mb:.2f} | "
-            f"{r.latency.median_us:.1f} | {r.latency.p99_us:.1f} | {r.mean_f1:.3f} | {d:+.3f} | "
-            + " | ".join(f"{r.f1[o]:.3f}" for o in objects)
-            + " |"
-        )
     return "\n".join(lines)
 
 

@@ -22,11 +22,12 @@ from slipguard.errors import UserError
 from slipguard.experiments.campaigns import (
     PlaneCampaign,
     PlannedTrial,
-    ResultStore,
     plane_trials,
     run_in_process,
     run_lockstep,
 )
+from slipguard.experiments.store import ResultStore
+from slipguard.markdown import md_table
 
 FULL_CAMPAIGN_FRAMES = 1_358_910  # frames of the committed 1,750-trial campaign (docs/report)
 SERVICES = ("arm", "sensor", "predictor", "controller")
@@ -134,10 +135,21 @@ def report(base: Run, stacked: Run, workers: int, stacks: int) -> str:
     lines = [
         f"{len(base.rows)} plane trials, {base.frames} frames; identical rows both ways",
         "",
-        "| run | wall s | ms per frame |",
-        "|---|---|---|",
-        f"| in-process ({workers} workers) | {base.seconds:.1f} | {base.ms_per_frame:.2f} |",
-        f"| lockstep ({stacks} stacks) | {stacked.seconds:.1f} | {stacked.ms_per_frame:.2f} |",
+        md_table(
+            ["run", "wall s", "ms per frame"],
+            [
+                [
+                    f"in-process ({workers} workers)",
+                    f"{base.seconds:.1f}",
+                    f"{base.ms_per_frame:.2f}",
+                ],
+                [
+                    f"lockstep ({stacks} stacks)",
+                    f"{stacked.seconds:.1f}",
+                    f"{stacked.ms_per_frame:.2f}",
+                ],
+            ],
+        ),
         "",
         f"lockstep / in-process: {ratio:.2f}x per frame",
     ]

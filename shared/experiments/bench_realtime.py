@@ -20,6 +20,7 @@ import numpy as np
 from slipguard.bus.health import Health
 from slipguard.constants import FRAME_HZ, REST_FRAMES
 from slipguard.errors import UserError
+from slipguard.markdown import md_table
 from slipguard.messages import decode
 
 SERVICES = ("sensor", "predictor", "controller", "arm")
@@ -104,12 +105,12 @@ def report(run: RealtimeRun) -> str:
         f"{run.frames} frames in {run.elapsed_s:.2f} s: {run.rate_hz:.2f} Hz "
         f"({run.rate_hz / FRAME_HZ:.1%} of {FRAME_HZ} Hz)",
         "",
-        "| latency | p50 ms | p99 ms |",
-        "|---|---|---|",
-        f"| end to end (frame stamped -> command at the arm) | {run.e2e_p50_ms:.2f} | "
-        f"{run.e2e_p99_ms:.2f} |",
-        f"| raw zenoh round trip (same machine, same load) | {run.rtt_p50_ms:.2f} | "
-        f"{run.rtt_p99_ms:.2f} |",
+        md_table(["latency", "p50 ms", "p99 ms"], [
+            ["end to end (frame stamped -> command at the arm)", f"{run.e2e_p50_ms:.2f}",
+             f"{run.e2e_p99_ms:.2f}"],
+            ["raw zenoh round trip (same machine, same load)", f"{run.rtt_p50_ms:.2f}",
+             f"{run.rtt_p99_ms:.2f}"],
+        ]),
         "",
         f"end to end / raw round trip (p50): {run.e2e_p50_ms / run.rtt_p50_ms:.1f}x",
         f"arm: {run.caught_up} frames stepped back to back to catch up, {run.lost} frames of "

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from slipguard.constants import FRAME_HZ, TIP_STIFFNESS_N_PER_M, TRIAL_MAX_S
-from slipguard.experiments.campaigns import ResultStore
+from slipguard.experiments.store import ResultStore
+from slipguard.markdown import md_table
 
 # §4.5: Kruskal-Wallis p-values across horizons, per feature (the paper's numbers)
 PAPER_KRUSKAL_P = {
@@ -116,10 +117,10 @@ def median_delay(delays: dict[tuple[str, int], list[int]]) -> float:
 def plane_why(rows: list[dict], delays: dict[tuple[str, int], list[int]]) -> str:
     """Numbers that explain the plane results: how soon after the exit slip is first said,
     and how trials end (a reaction of a frame or two leaves tau_f nothing to add)."""
-    lines = ["| feature | tau_f | frames from the exit to the first slip said (median) | "
-             "trials |", "|---|---|---|---|"]  # fmt: skip
-    for (f, t), d in sorted(delays.items()):
-        lines.append(f"| {f} | {t} | {np.median(d):.0f} | {len(d)} |")
+    table = md_table(
+        ["feature", "tau_f", "frames from the exit to the first slip said (median)", "trials"],
+        ((f, t, f"{np.median(d):.0f}", len(d)) for (f, t), d in sorted(delays.items())),
+    )
     overall = median_delay(delays)
     ends: dict[str, int] = {}
     for r in rows:
@@ -135,7 +136,7 @@ def plane_why(rows: list[dict], delays: dict[tuple[str, int], list[int]]) -> str
         "below). A longer horizon could only pay if the models reacted later than the object "
         "can afford: the reaction window (next section, when measured) shows how late that "
         "is per object.\n\n"
-        + "\n".join(lines)
+        + table
         + f"\n\nHow trials ended: {ends}; {capped} of {len(rows)} ran for 10 s or more (slip "
         "kept being said while the object was held at the pressure limit)."
     )
@@ -184,9 +185,7 @@ def window_why(window: Path, plane_rows: list[dict], model_delay: float) -> str:
 
 
 def findings_md(findings: list[tuple[str, str, str]]) -> str:
-    lines = ["| the paper found | we measure | verdict |", "|---|---|---|"]
-    lines += [f"| {a} | {b} | {c} |" for a, b, c in findings]
-    return "\n".join(lines)
+    return md_table(["the paper found", "we measure", "verdict"], findings)
 
 
 def write_report(

@@ -26,9 +26,10 @@ from slipguard.data.trace import Trace
 from slipguard.experiments.campaigns import (
     PlaneCampaign,
     PlannedTrial,
-    ResultStore,
     plane_repetitions,
 )
+from slipguard.experiments.store import ResultStore
+from slipguard.markdown import md_table
 from slipguard.messages import BioTacFrame, SensorBaseline, SlipPrediction, TrialSpec
 
 SCRIPTED = "scripted-trigger"  # the prediction stream's model name
@@ -128,12 +129,9 @@ def window_table_md(rows: list[dict]) -> str:
     table = window_table(rows)
     delays = sorted({d for _, d in table})
     objects = [o for o in OBJECTS if any(k[0] == o for k in table)]
-    lines = ["| object | " + " | ".join(f"{d} fr ({d * 10} ms)" for d in delays) + " |",
-             "|---|" + "---|" * len(delays)]  # fmt: skip
-    for o in objects:
-        cells = [f"{table[o, d][0]}/{table[o, d][1]}" if (o, d) in table else "-" for d in delays]
-        lines.append(f"| {o} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    header = ["object", *(f"{d} fr ({d * 10} ms)" for d in delays)]
+    cell = lambda o, d: f"{table[o, d][0]}/{table[o, d][1]}" if (o, d) in table else "-"  # noqa: E731
+    return md_table(header, ([o, *(cell(o, d) for d in delays)] for o in objects))
 
 
 def window_report(store: ResultStore) -> str:

@@ -16,6 +16,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from slipguard.bus.keys import Keys, prefix_for
+from slipguard.markdown import md_table
 from slipguard.messages import TrialResult
 from slipguard.stack.bringup import stack_up
 from slipguard.stack.driver import StackDriver
@@ -50,15 +51,14 @@ def success_table(results: list[TrialResult]) -> str:
     held: dict[str, dict[str, list[bool]]] = defaultdict(lambda: defaultdict(list))
     for r in results:
         held[r.model][r.object].append(not r.dropped)
-    lines = ["| controller follows | object | held / trials | success |", "|---|---|---|---|"]
+    rows = []
     for model, per_object in held.items():
         role = "prediction, 100 ms" if model == PREDICTOR else "detection"
         every = [h for hs in per_object.values() for h in hs]
         for obj, hs in [*per_object.items(), ("all", every)]:
-            lines.append(
-                f"| {model} ({role}) | {obj} | {sum(hs)} / {len(hs)} | {sum(hs) / len(hs):.0%} |"
-            )
-    return "\n".join(lines)
+            rows.append([f"{model} ({role})", obj, f"{sum(hs)} / {len(hs)}",
+                         f"{sum(hs) / len(hs):.0%}"])  # fmt: skip
+    return md_table(["controller follows", "object", "held / trials", "success"], rows)
 
 
 def run_demo(args: argparse.Namespace) -> int:

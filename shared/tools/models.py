@@ -22,7 +22,7 @@ from slipguard.errors import UserError
 from slipguard.messages import ModelSwap, encode
 from slipguard.predictor.models import CARD_FILE, MODEL_FILE, ModelCard, decode_card, encode_card
 from slipguard.predictor.scores import shown
-from slipguard.tools.status import _add_tool_bus, _prefix, tool_session
+from slipguard.tools.bus import add_tool_bus, tool_prefix, tool_session
 
 DEFAULT_TIMEOUT_S = 10.0  # a swap loads and test-runs the model before the predictor answers
 SHA_SHOWN = 12
@@ -152,7 +152,7 @@ def summary(card: ModelCard) -> str:
 
 # -- commands ----------------------------------------------------------------------------------
 def _keys(args: argparse.Namespace) -> Keys:
-    return Keys(_prefix(args))
+    return Keys(tool_prefix(args))
 
 
 def _run_list(args: argparse.Namespace) -> int:
@@ -247,7 +247,7 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     swap.add_argument("--card", type=Path, metavar="FILE", help="model card JSON (with --onnx)")
     swap.add_argument("--onnx", type=Path, metavar="FILE", help="ONNX model file (with --card)")
     for p in leaves:
-        _add_tool_bus(p)
+        add_tool_bus(p)
         p.add_argument(
             "--timeout",
             type=float,

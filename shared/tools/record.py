@@ -24,7 +24,7 @@ import zenoh
 from slipguard.bus.keys import check_prefix, prefix_for
 from slipguard.data.mcap import McapSink, RecordError, RecordStats, check_out, stream_keys
 from slipguard.errors import UserError, single_command
-from slipguard.tools.status import _add_tool_bus, _prefix, absolute_key, tool_session
+from slipguard.tools.bus import absolute_key, add_tool_bus, tool_prefix, tool_session
 
 _POLL_S = 0.2  # how often the CLI loop looks at its stop flag
 
@@ -180,7 +180,7 @@ def summary_line(stats: RecordStats, out: Path, seconds: float, prefix: str) -> 
 def _run_record(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration {args.duration}: must be > 0 seconds")
-    prefix = _prefix(args)
+    prefix = tool_prefix(args)
     keys = [absolute_key(k, prefix) for k in args.key or []]  # KeyExprError is a ValueError
     check_out(args.out, args.force)  # before connecting: fail fast
     stop = threading.Event()
@@ -227,7 +227,7 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
-    _add_tool_bus(p)
+    add_tool_bus(p)
     p.set_defaults(run=_run_record)
 
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from slipguard.constants import FRAME_HZ
+from slipguard.markdown import md_table
 from slipguard.predictor.classifiers import FOREST_DEFAULTS
 from slipguard.predictor.evaluation import plots
 from slipguard.predictor.evaluation.plan import (
@@ -114,15 +115,14 @@ def fmt(x: float, digits: int = 3) -> str:
     return "-" if not np.isfinite(x) else f"{x:.{digits}f}"
 
 
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A table as the report's sections join them (a line of its own)."""
+    return md_table(header, rows) + "\n"
+
+
 def fmt_ms(values: np.ndarray) -> str:
     m, s = mean_std(values)
     return "-" if not np.isfinite(m) else f"{m:.3f} ± {s:.3f}"
-
-
-def md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
 
 
 def _s12(config: EvaluateConfig) -> list[str]:
@@ -180,7 +180,7 @@ def section_fig7(res: Results, config: EvaluateConfig, out: Path) -> list[str]:
         + ".\n"
     )
     header = ["detector", "S1/S2 mean ± std", *(f"{s}" for s in config.strategies)]
-    text.append(md_table(header, rows))
+    text.append(_table(header, rows))
     labels = [_entry(f, c) for f, c in pairs]
     parts = {"S1/S2": s12, "S3": ["S3"] if "S3" in config.strategies else []}
     groups = {k: _bar_stats(res, pairs, v) for k, v in parts.items() if v}
@@ -203,7 +203,7 @@ def section_fig7(res: Results, config: EvaluateConfig, out: Path) -> list[str]:
         for s in config.strategies
     ]
     head = ["detector", "strategy", *res.objects]
-    text += ["Per-object F-score (the radial plots' numbers):\n", md_table(head, per_obj)]
+    text += ["Per-object F-score (the radial plots' numbers):\n", _table(head, per_obj)]
     return text
 
 
@@ -252,14 +252,14 @@ def section_table1(res: Results, config: EvaluateConfig, out: Path) -> list[str]
         "F-score of forests trained on one channel (S2, tau_f = 0; bold: best single "
         "channel per object, x_t excluded):\n"
     )
-    text.append(md_table(["object", *names], rows))
+    text.append(_table(["object", *names], rows))
     idx = [PAPER_TABLE1_COLUMNS.index(c) for c in names if c in PAPER_TABLE1_COLUMNS]
     paper = PAPER_TABLE1[:, idx]
     prow = [[o, *(fmt(v) for v in paper[i])] for i, o in enumerate(PAPER_TABLE1_OBJECTS)]
     prow.append(["mean ± std", *(fmt_ms(paper[:, j]) for j in range(paper.shape[1]))])
     text += [
         "The paper's Table 1 (real BioTac), for comparison:\n",
-        md_table(["object", *[PAPER_TABLE1_COLUMNS[i] for i in idx]], prow),
+        _table(["object", *[PAPER_TABLE1_COLUMNS[i] for i in idx]], prow),
     ]
     png = plots.plot_channel_heatmaps(
         out / "table1_channels.png",
@@ -299,7 +299,7 @@ def section_fig9(res: Results, config: EvaluateConfig, out: Path) -> list[str]:
     rows = [
         [f, *(fmt_ms(res.per_object(f, "forest", 0, v)) for v in parts.values())] for f in feats
     ]
-    text.append(md_table(["feature (forest, tau_f = 0)", *parts], rows))
+    text.append(_table(["feature (forest, tau_f = 0)", *parts], rows))
     groups = {
         k: (np.array([m for m, _ in st]), np.array([s for _, s in st])) for k, st in stats.items()
     }
@@ -351,7 +351,7 @@ def section_fig10(res: Results, config: EvaluateConfig, out: Path) -> list[str]:
     if not {"S1", "S2"} <= set(config.horizon_strategies):
         here.append("S1/S2 not fitted for tau_f > 0 (config horizon_strategies), as in Fig. 10")
     text.append("**here:** " + "; ".join(here) + ".\n")
-    text.append(md_table(["feature", "strategy", *(tau_label(t) for t in taus)], rows))
+    text.append(_table(["feature", "strategy", *(tau_label(t) for t in taus)], rows))
     png = plots.plot_horizons(
         out / "fig10_horizons.png", taus, [f"{t}\n{tau_ms(t):g} ms" for t in taus], panels
     )
@@ -431,7 +431,7 @@ def section_balance(res: Results, config: EvaluateConfig) -> list[str]:
         "accuracy",
         "all-not-slip acc.",
     ]
-    return [*text, "Forest on the single element feature, tau_f = 0:\n", md_table(head, rows)]
+    return [*text, "Forest on the single element feature, tau_f = 0:\n", _table(head, rows)]
 
 
 def section_all(res: Results) -> list[str]:
@@ -479,7 +479,7 @@ def section_all(res: Results) -> list[str]:
     return [
         "## Appendix: every fit, averaged over objects\n",
         f"Per-object rows (counts tp/fp/fn/tn too) are in `{RESULTS_CSV}`.\n",
-        md_table(head, rows),
+        _table(head, rows),
     ]
 
 

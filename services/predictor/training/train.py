@@ -33,6 +33,7 @@ from msgspec import Meta
 
 from slipguard.config.files import ConfigError, load_config
 from slipguard.constants import HORIZONS_FRAMES
+from slipguard.markdown import md_table
 from slipguard.predictor.classifiers import make_classifier
 from slipguard.predictor.models import ModelCard, Registry, check_name
 from slipguard.predictor.scores import shown
@@ -129,22 +130,18 @@ def plan_jobs(config: TrainConfig, objects: list[str]) -> list[ModelJob]:
 
 def cards_table(cards: list[ModelCard]) -> str:
     """Markdown table of trained models: horizon, strategy, test F-score, size, parity."""
-    lines = [
-        "| model | tau (frames / ms) | strategy | test F1 | test frames | nodes | ONNX MB | "
-        "label parity | max dp |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+    header = ["model", "tau (frames / ms)", "strategy", "test F1", "test frames", "nodes",
+              "ONNX MB", "label parity", "max dp"]  # fmt: skip
+    rows = []
     for c in cards:
-        nodes = c.classifier.fitted.get("n_nodes", "-")
         strat = c.training.strategy + (
             f" ({c.training.test_object})" if c.training.test_object else ""
         )
-        lines.append(
-            f"| {c.name} | {c.horizon.frames} / {c.horizon.ms:g} | {strat} | {shown(c.test.f1)} | "
-            f"{c.test.n_frames} | {nodes} | {c.onnx_bytes / 1e6:.2f} | "
-            f"{c.parity.label_agreement:.4%} | {c.parity.max_abs_prob_diff:.1e} |"
-        )
-    return "\n".join(lines)
+        rows.append([c.name, f"{c.horizon.frames} / {c.horizon.ms:g}", strat, shown(c.test.f1),
+                     c.test.n_frames, c.classifier.fitted.get("n_nodes", "-"),
+                     f"{c.onnx_bytes / 1e6:.2f}", f"{c.parity.label_agreement:.4%}",
+                     f"{c.parity.max_abs_prob_diff:.1e}"])  # fmt: skip
+    return md_table(header, rows)
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:
