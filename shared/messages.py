@@ -163,6 +163,7 @@ class SensorBaseline(_Message, frozen=True, kw_only=True):
     sensor_id: str = "biotac0"
     values: Annotated[list[float], Meta(min_length=FEATURE_SIZE, max_length=FEATURE_SIZE)]
     frames: Annotated[int, Meta(ge=1)]  # how many rest frames were averaged
+    run: int = 0  # the trial attempt it belongs to (TrialSpec.run; 0 outside a trial)
 
 
 class SlipPrediction(_Message, frozen=True, kw_only=True):
@@ -175,6 +176,7 @@ class SlipPrediction(_Message, frozen=True, kw_only=True):
     probability: Annotated[float, Meta(ge=0.0, le=1.0)]
     slip: bool
     latency_ns: Annotated[int, Meta(ge=0)] = 0  # frame received -> prediction published
+    run: int = 0  # the trial attempt of the baseline it was tared with (SensorBaseline.run)
 
 
 class TrialSpec(_Message, frozen=True, kw_only=True):

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import time
 
+import msgspec
 import numpy as np
 import pytest
 
 from slipguard.config.stack import StackConfig
 from slipguard.controller.service import ControllerService
-from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction
+from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction, TrialResult
 from slipguard.testing.fake_shell import FakeShell
 from slipguard.trials import plane_trial
 
@@ -112,13 +113,38 @@ def test_the_watchdog_enters_safe_mode_only_while_a_frame_waits_for_its_predicti
     assert len(c.answered()) == sent
 
 
+def test_no_stale_verdict_while_inputs_wait_in_the_controllers_own_inbox():
+    """A controller that was itself stalled judges staleness after taking in what waits."""
+    c = Controller("realtime")
+    c.give(0)
+    c.give(1, prediction=False)
+    time.sleep(STALE_S)
+    c.shell.waiting = 2  # its own inbox holds input (the prediction of frame 1, perhaps)
+    c.shell.tick()
+    assert all(mode != "safe" for _, mode in c.answered())
+    c.shell.waiting = 0
+    c.shell.tick()
+    assert c.answered()[-1][1] == "safe"
+
+
+def test_a_put_off_frame_is_answered_when_another_models_prediction_comes_last():
+    c = Controller("realtime")
+    k = c.shell.keys
+    c.shell.waiting = 1  # the detector's prediction of frame 0 still waits behind this one
+    c.give(0)
+    assert c.answered() == []
+    c.shell.waiting = 0
+    other = SlipPrediction(seq=0, stamp_ns=0, model="delta-forest-t00-S2", horizon_frames=0,
+                           probability=0.1, slip=False)  # fmt: skip
+    c.shell.deliver(k.slip(FINGER, other.model), other)
+    assert [s for s, _ in c.answered()] == [0]
+
+
 def test_frames_the_arm_ended_the_trial_before_are_counted_superseded():
     c = Controller("realtime", frames=10)
     for seq in range(4):
         c.give(seq)
     result = c.spec.trial, c.spec.run
-    from slipguard.messages import TrialResult
-
     c.shell.deliver(c.shell.keys.trial_result(), TrialResult(
         trial=result[0], object="box", model=MODEL, frames=6, dropped=False, end="max_frames",
         pinned_force=0.0, run=result[1]))  # fmt: skip
@@ -153,3 +179,25 @@ def test_a_real_time_predictor_skips_inference_for_a_frame_a_newer_one_waits_beh
     shell.deliver(k.frame(FINGER), frame(2))
     assert [p.seq for p in shell.sent(k.slip(FINGER, MODEL))] == [0, 2]
     assert shell.counters.get(k.frame(FINGER), "superseded") == 1
+
+
+def test_a_previous_attempts_baseline_and_predictions_are_refused_by_run_id():
+    """A retried trial: what the aborted attempt's predictor or sensor still had in flight
+    (another run id) neither enters the trace nor answers a frame."""
+    shell = FakeShell()
+    service = ControllerService(shell, StackConfig(clock="lockstep"))
+    k = shell.keys
+    spec = msgspec.structs.replace(plane_trial(0, "box", MODEL, seed=0, max_frames=5), run=7)
+    shell.ask(k.trial("controller"), spec)
+    old = SensorBaseline(stamp_ns=0, values=BASE.tolist(), frames=20, run=3)
+    shell.deliver(k.baseline(FINGER), old)
+    assert service.trace.baseline is None and service.ctl.baseline is None
+    shell.deliver(k.baseline(FINGER), msgspec.structs.replace(old, run=7))
+    shell.deliver(k.arm_state(), arm(0))
+    shell.deliver(k.frame(FINGER), frame(0))
+    shell.deliver(k.slip(FINGER, MODEL), pred(0))  # run 0: tared with another baseline
+    assert service.trace.predictions == [] and shell.sent(k.cmd(FINGER)) == []
+    shell.deliver(k.slip(FINGER, MODEL), msgspec.structs.replace(pred(0), run=7))
+    assert [c.seq for c in shell.sent(k.cmd(FINGER))] == [0]
+    assert shell.counters.get(k.slip(FINGER), "late") == 1
+    assert shell.counters.get(k.baseline(FINGER), "late") == 1

@@ -74,6 +74,7 @@ class ControllerService:
         keys, finger = shell.keys, c.finger
         self.key_cmd = keys.cmd(finger)
         self.key_arm, self.key_frame = keys.arm_state(), keys.frame(finger)
+        self.key_baseline, self.key_slip = keys.baseline(finger), keys.slip(finger)
         self.ctl: Stabilizer | None = None
         self.spec: TrialSpec | None = None
         self.join = Join()
@@ -167,6 +168,9 @@ class ControllerService:
             self.advance()
 
     def on_baseline(self, baseline: SensorBaseline) -> None:
+        if self.spec is not None and baseline.run != self.spec.run:
+            self.shell.count_late(self.key_baseline)  # a previous attempt's, still in flight
+            return
         if self.spec is not None:
             self.trace.baseline = baseline
         if self.ctl is None:
@@ -181,8 +185,15 @@ class ControllerService:
         self.advance()
 
     def on_prediction(self, pred: SlipPrediction) -> None:
+        if self.spec is not None and pred.run != self.spec.run:
+            self.shell.count_late(self.key_slip)  # tared with a previous attempt's baseline
+            return
         self._keep("predictions", pred)
-        if self.ctl is None or pred.model != self.ctl.config.model:
+        if self.ctl is None:
+            return
+        if pred.model != self.ctl.config.model:
+            if self.realtime:
+                self.advance()  # a frame put off behind this prediction is answered now
             return
         self.last_prediction_ns = time.monotonic_ns()
         if pred.seq < self.join.next_seq:  # answered already (in safe mode): only a sign of life
@@ -282,6 +293,8 @@ class ControllerService:
         ctl = self.ctl
         if ctl is None:
             return
+        if self.shell.queued() and ctl.predictor_alive:
+            return  # inputs wait here (the predictions, perhaps): judge once they are taken in
         now = time.monotonic_ns()
         cmd = ctl.on_tick(now)
         if cmd is None:

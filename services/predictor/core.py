@@ -21,6 +21,7 @@ class PredictorCore:
     def __init__(self, models: list[SlipModel]) -> None:
         self.serve_only(models)
         self.baseline: np.ndarray | None = None
+        self.run = 0  # the baseline's trial attempt, carried by every prediction
 
     def serve_only(self, models: list[SlipModel]) -> None:
         """Serve exactly `models` from now on (history and rollback versions forgotten)."""
@@ -45,6 +46,7 @@ class PredictorCore:
     def on_baseline(self, baseline: SensorBaseline) -> None:
         """A new baseline starts a new trial: the features' history restarts (§2.3)."""
         self.baseline = np.asarray(baseline.values, float)
+        self.run = baseline.run
         self._stream.reset()
 
     def on_frame(self, frame: BioTacFrame, *, infer: bool = True) -> list[SlipPrediction]:
@@ -65,6 +67,7 @@ class PredictorCore:
                 horizon_frames=self._models[name].card.horizon.frames,
                 probability=float(min(max(p, 0.0), 1.0)),
                 slip=bool(label == 1),
+                run=self.run,
             )
             for name, p, label in zip(self.names, probs, labels, strict=True)
         ]

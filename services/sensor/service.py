@@ -17,6 +17,8 @@ import argparse
 import logging
 from pathlib import Path
 
+import msgspec
+
 from slipguard.bus.service_main import add_service_parser, run_service, service_main, stack_config
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.files import ConfigError
@@ -39,6 +41,7 @@ class SensorService:
         self.baseline: SensorBaseline | None = None
         self.core = None
         self.started = False  # has the trial's frame 0 arrived (contacts before it are stale)
+        self.run = 0  # the trial attempt (TrialSpec.run) the baseline belongs to
         self.probe = None  # replay: a publisher that tells when a frame subscriber appears
         shell.queryable(self.key_baseline, self.on_baseline_query)
         if self.config.source == "sim":
@@ -57,7 +60,7 @@ class SensorService:
         spec = decode(TrialSpec, req.payload)
         c = self.config
         self.core = sensor_core(spec, c.sensor_seed, rest_frames=c.rest_frames)
-        self.baseline, self.started = None, False
+        self.baseline, self.started, self.run = None, False, spec.run
         self.shell.state["trial"] = str(spec.trial)
         return spec
 
@@ -75,6 +78,9 @@ class SensorService:
                 self.shell.publish(self.key_frame, msg)
 
     def publish_baseline(self, baseline: SensorBaseline) -> None:
+        """Publish (and keep, for the queryable) the baseline, stamped with the trial attempt:
+        what is tared with it can be told from a previous attempt's messages still in flight."""
+        baseline = msgspec.structs.replace(baseline, run=self.run)
         self.baseline = baseline
         self.shell.publish(self.key_baseline, baseline)
 

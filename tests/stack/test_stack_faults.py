@@ -1,6 +1,6 @@
 """Faults on the running stack (issue 4): a killed predictor, and garbage on every key.
 
-Real processes on loopback zenoh (tests/stackutil.py). A SIGKILLed predictor must put the
+Real processes on loopback zenoh (tests/stack/stackutil.py). A SIGKILLed predictor must put the
 controller in its safe mode (hold still) in real time, for a stated cause (the time it takes is
 printed: a busy machine sets it, not the code), and keep the lockstep loop going; a restarted
 one (same command line) takes the loop back. Random and truncated payloads on every subscribed

@@ -1,11 +1,12 @@
 """The real-time loop through the four processes: what holds on any machine, busy or not.
 
 Every frame is published once and in order; every frame after the rest is predicted or, when a
-newer frame was already waiting, counted superseded; every frame is answered by the controller
-or counted superseded; every command the controller sent reached the arm or was superseded
-there by a newer one; safe mode is entered only for stale predictions. A stalled predictor or
-controller (SIGSTOP) does not work through its backlog when it resumes: it answers the newest
-frame. The rate and latency figures are `slipguard bench realtime`'s, not asserted here.
+newer frame was already waiting, counted superseded (or dropped, past a full inbox); every
+frame is answered by the controller or counted superseded; every command the controller sent
+reached the arm or was superseded there by a newer one; safe mode is entered only for stale
+predictions. A stalled predictor or controller (SIGSTOP) does not work through its backlog when
+it resumes: it answers the newest frame. The rate and latency figures are `slipguard bench
+realtime`'s, not asserted here.
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ def check_accounting(stack: RunningStack, trace: Trace, frames: int) -> dict[str
     followed = [p.seq for p in trace.predictions if p.model == FOLLOWED]
     assert followed == sorted(set(followed)) and set(followed) <= set(range(REST, frames))
     superseded = counter(h["predictor"], keys.frame(FINGER), "superseded")
-    assert len(followed) + superseded == frames - REST  # predicted or superseded, none lost
+    dropped = counter(h["predictor"], keys.frame(FINGER), "dropped")  # a stall beyond 1.28 s
+    assert len(followed) + superseded + dropped == frames - REST  # each one counted
     answered = {c.seq for c in trace.commands}  # a watchdog's command repeats an answered seq
     assert answered <= set(range(frames))
     given_up = counter(h["controller"], keys.cmd(FINGER), "superseded")

@@ -23,6 +23,7 @@ from slipguard.stack.launcher import HEARTBEAT_STACK, Stack, plan_stack
 pytestmark = pytest.mark.stack
 
 SLOW_S = DEFAULT_CONNECT_TIMEOUT_MS / 1e3 + 2  # longer than a client would wait at open
+WAIT_S = 120.0  # generous bound of a wait (never a timed assertion)
 # The heartbeat service, started only after SLOW_S (python -c CODE <bus options>).
 SLOW = (
     f"import runpy, sys, time; time.sleep({SLOW_S:g}); sys.argv[0] = 'heartbeat'; "
@@ -52,7 +53,7 @@ def test_a_first_service_slower_than_a_connect_timeout_still_comes_up_in_the_mes
     plan = plan_stack(slow_first_stack(), prefix="slipguard/slowmesh")
     out = io.StringIO()
     start = time.monotonic()
-    with stack_up(plan, out=out, ready_s=300) as (launcher, session):
+    with stack_up(plan, out=out) as (launcher, session):
         took = time.monotonic() - start
         alive = {str(r.ok.key_expr) for r in session.liveliness().get(Keys(plan.prefix).alive())}
         assert len(alive) == 3, alive
@@ -64,7 +65,7 @@ def test_a_first_service_slower_than_a_connect_timeout_still_comes_up_in_the_mes
 
 def test_services_behind_a_router_come_up_when_one_is_slow():
     plan = plan_stack(slow_first_stack(), prefix="slipguard/slowrouter", router=True)
-    with stack_up(plan, out=io.StringIO(), ready_s=300) as (launcher, session):
+    with stack_up(plan, out=io.StringIO()) as (launcher, session):
         assert frames_seen(session, Keys(plan.prefix), "hb1") == 3
     assert all(rc == 0 for rc in launcher.codes.values())
 
@@ -81,14 +82,21 @@ def test_a_routers_client_waits_for_a_router_that_starts_late():
         time.sleep(SLOW_S)
         routers.append(zenoh.open(zenoh_config("router", [endpoint(port)], [])))
 
-    thread = threading.Thread(target=late_router)
-    thread.start()
-    start = time.monotonic()
+    assert client.bus.connect_timeout_ms == -1  # what the launcher gives a router's client
+    opened: list[float] = []
+
+    def client_session() -> None:
+        start = time.monotonic()
+        with zenoh.open(conf):
+            opened.append(time.monotonic() - start)
+
+    router, dialler = threading.Thread(target=late_router), threading.Thread(target=client_session)
+    router.start()
+    dialler.start()
     try:
-        with zenoh.open(conf) as session:
-            assert time.monotonic() - start >= SLOW_S * 0.9  # it waited for the router
-            assert str(session.zid())
+        dialler.join(SLOW_S + WAIT_S)  # a router that never came would leave it waiting
+        assert opened and opened[0] >= SLOW_S * 0.9, opened  # it waited for the router
     finally:
-        thread.join()
+        router.join()
         for r in routers:
             r.close()

@@ -18,7 +18,6 @@ from slipguard.stack.launcher import Launcher, Plan, plan_stack, slipguard_stack
 from slipguard.tools.demo import DETECTOR, PREDICTOR
 
 FOLLOWED = PREDICTOR  # the demo's models (QUICK_TRAIN): prediction 100 ms ahead
-READY_S = 600.0  # a safety net for a hung service, far beyond any busy machine's start-up
 __all__ = ["DETECTOR", "FOLLOWED", "running_stack"]
 
 
@@ -46,7 +45,7 @@ def running_stack(
     stack = slipguard_stack(config, clock, registry)
     plan = plan_stack(stack, prefix="slipguard/test", router=router)
     out = io.StringIO()
-    with stack_up(plan, out=out, ready_s=READY_S) as (launcher, session):
+    with stack_up(plan, out=out) as (launcher, session):
         driver = StackDriver(session, Keys(plan.prefix), record="bus")
         try:
             yield RunningStack(launcher, plan, session, driver, out)
@@ -57,8 +56,9 @@ def running_stack(
 
 
 def without_latency(preds: list) -> dict:
-    """Predictions keyed by (seq, model), latency zeroed (it is wall-clock measured)."""
-    return {(p.seq, p.model): msgspec.structs.replace(p, latency_ns=0) for p in preds}
+    """Predictions keyed by (seq, model), latency (wall-clock measured) and the trial attempt
+    id (the driver's, per run) zeroed."""
+    return {(p.seq, p.model): msgspec.structs.replace(p, latency_ns=0, run=0) for p in preds}
 
 
 def by_seq(messages: list) -> list:

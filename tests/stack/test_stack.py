@@ -45,7 +45,9 @@ def assert_same_trial(got, want):
     assert without_latency(got.predictions) == without_latency(want.predictions)
     assert len(got.predictions) == len(want.predictions)  # none twice
     assert by_seq(got.commands) == want.commands
-    assert got.baseline == want.baseline
+    assert replace(got.baseline, run=0) == want.baseline
+    run = got.result.run  # what was tared in this attempt says so, baseline and predictions
+    assert got.baseline.run == run and {p.run for p in got.predictions} == {run}
 
 
 @pytest.mark.parametrize(

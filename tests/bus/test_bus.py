@@ -44,7 +44,7 @@ from slipguard.messages import (
 )
 from slipguard.testing import heartbeat
 
-DEPLOY = Path(__file__).resolve().parents[1] / "deploy" / "zenoh"
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 WAIT_S = 30.0  # generous: the machine is shared and slow; no test asserts a duration
 
 
@@ -353,7 +353,9 @@ def test_a_latest_lane_keeps_the_newest_message_and_counts_the_rest_superseded(p
     waiting: list[int] = []
     routes = {frames: (BioTacFrame, lambda f: waiting.append(a.queued(a.keys.sensor("ff"))))}
     a.subscribe_ordered(a.keys.sensor("ff"), routes)
-    pub, pub_f = b.session.declare_publisher(key), b.session.declare_publisher(frames)
+    block = zenoh.CongestionControl.BLOCK  # the default (DROP) may lose a sample of a burst
+    pub = b.session.declare_publisher(key, congestion_control=block)
+    pub_f = b.session.declare_publisher(frames, congestion_control=block)
     wait_matched(pub)
     wait_matched(pub_f)
     for seq in range(30):  # a's loop is not running: only the newest command stays
