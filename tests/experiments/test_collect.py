@@ -108,8 +108,9 @@ def test_cli_help_explains():
     assert result.returncode == 0 and "--quick" in result.stdout and "resumes" in result.stdout
 
 
-def test_realism_report_on_simulated_and_real(dataset, tmp_path):
-    result = run_cli("realism", "--dataset", str(dataset), "--out", str(tmp_path / "r"))
+def test_realism_report_on_simulated_and_real(dataset, tmp_path, real_root):
+    result = run_cli("realism", "--dataset", str(dataset), "--real", str(real_root),
+                     "--out", str(tmp_path / "r"))  # fmt: skip
     assert result.returncode == 0, result.stderr
     text = (tmp_path / "r" / "realism.md").read_text()
     assert "pac_rest_frame_std" in text and "| sim" in text.replace("sim median", "| sim")
@@ -117,8 +118,8 @@ def test_realism_report_on_simulated_and_real(dataset, tmp_path):
         assert (tmp_path / "r" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_import_real_writes_a_loadable_dataset(tmp_path):
-    result = run_cli("import-real", "--out", str(tmp_path / "real"))
+def test_import_real_writes_a_loadable_dataset(tmp_path, real_root):
+    result = run_cli("import-real", "--real", str(real_root), "--out", str(tmp_path / "real"))
     assert result.returncode == 0, result.stderr
     trials = load_dataset(tmp_path / "real")
     sources = {t.meta["source"] for t in trials}
