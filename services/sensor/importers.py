@@ -356,23 +356,38 @@ def iter_slide(root: Path | str) -> Iterator[dataset.Trial]:
 # --- everything -----------------------------------------------------------------------------
 
 
-def iter_real(root: Path | str | None = None) -> Iterator[dataset.Trial]:
-    """Every real trial: the Penn files (sorted), then the BioTac-slide samples."""
-    root = real_data_dir() if root is None else Path(root)
-    penn_files = sorted((root / PENN_DIR).glob("*.h5"))
-    slide_root = root / SLIDE_DIR
-    bios = slide_samples(slide_root) if slide_root.is_dir() else []
-    if not penn_files and not bios:
+def locate_real(path: Path | str | None = None) -> tuple[list[Path], list[Path]]:
+    """(Penn *.h5 files, slide *_bio.csv files) at `path`: the recordings' folder (default
+    `slipguard.data.paths.real_data_dir()`), its penn-haptics/ or biotac-slide/ folder, or one
+    file of either format."""
+    path = real_data_dir() if path is None else Path(path)
+    if path.is_file():
+        penn, slide = ([path], []) if path.suffix == ".h5" else ([], [path])
+        if path.suffix != ".h5" and not path.name.endswith("_bio.csv"):
+            raise RecordingError(f"{path}: neither a Penn .h5 file nor a slide *_bio.csv")
+        return penn, slide
+    penn_dir = path / PENN_DIR if (path / PENN_DIR).is_dir() else path
+    slide_dir = path / SLIDE_DIR if (path / SLIDE_DIR).is_dir() else path
+    penn = sorted(penn_dir.glob("*.h5")) if penn_dir.is_dir() else []
+    slide = slide_samples(slide_dir) if slide_dir.is_dir() else []
+    if not penn and not slide:
         raise RecordingError(
-            f"{root}: no real recordings ({PENN_DIR}/*.h5, {SLIDE_DIR}/*/"
-            f"*_bio.csv); set ${ENV_REAL_DATA} to their directory"
+            f"{path}: no real recordings ({PENN_DIR}/*.h5, {SLIDE_DIR}/*/*_bio.csv, or one such "
+            f"file); give --real PATH (or set ${ENV_REAL_DATA})"
         )
-    for path in penn_files:
-        yield from iter_penn(path)
-    for bio in bios:
+    return penn, slide
+
+
+def iter_real(path: Path | str | None = None) -> Iterator[dataset.Trial]:
+    """Every real trial at `path` (see `locate_real`): the Penn files (sorted), then the
+    BioTac-slide samples."""
+    penn, slide = locate_real(path)
+    for file in penn:
+        yield from iter_penn(file)
+    for bio in slide:
         yield import_slide_sample(bio)
 
 
-def import_real(root: Path | str | None = None) -> list[dataset.Trial]:
-    """All real trials under `root` (default `slipguard.data.paths.real_data_dir()`)."""
-    return list(iter_real(root))
+def import_real(path: Path | str | None = None) -> list[dataset.Trial]:
+    """All real trials at `path` (a folder of the recordings, of one format, or one file)."""
+    return list(iter_real(path))

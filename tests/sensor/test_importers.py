@@ -395,3 +395,20 @@ def test_csv_parsing_and_resampling_property(sample) -> None:
         counts[:, 2] < P_THRESH_COUNTS, LABEL_NO_CONTACT, LABEL_SLIP if moving else LABEL_STATIC
     )
     np.testing.assert_array_equal(trial.label, expected)
+
+
+# --- where the recordings are: a folder of both, of one format, or one file -----------------
+def test_the_real_recordings_are_found_in_every_form_a_path_can_name(root: Path, tmp_path: Path):
+    penn, slide = im.locate_real(root)
+    assert [p.name for p in penn] == sorted(PENN_FILES) and len(slide) == len(SLIDE_SAMPLES)
+    assert im.locate_real(root / im.PENN_DIR) == (penn, [])
+    assert im.locate_real(root / im.SLIDE_DIR) == ([], slide)
+    assert im.locate_real(penn[0]) == ([penn[0]], [])
+    assert im.locate_real(slide[0]) == ([], [slide[0]])
+    assert len(im.import_real(slide[0])) == 1
+    assert len(im.import_real(penn[0])) == len(im.import_penn(penn[0])) > 0
+    with pytest.raises(im.RecordingError, match="--real PATH"):
+        im.locate_real(tmp_path)  # nothing there: the message says what to give
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(im.RecordingError, match="neither a Penn"):
+        im.locate_real(tmp_path / "notes.txt")
