@@ -295,8 +295,8 @@ class StreamingPredictor:
 
     def push(self, x_t: np.ndarray) -> np.ndarray:
         """p(slip) of each model (`names` order) for the tared frame x_t (44,)."""
+        self.feed(x_t)
         for group in self._groups.values():
-            group.x[0] = group.streamer.push(x_t)
             for _, bound in group.members:
                 bound.session.run_with_iobinding(bound.binding)
         return np.array([bound.prob[0, 1] for _, _, bound in self._order], dtype=np.float64)

@@ -78,7 +78,7 @@ def check_accounting(stack: RunningStack, trace: Trace, frames: int) -> dict[str
     return h
 
 
-def check_safe_entries(trace: Trace, ctl: Health, frames: int) -> list[int]:
+def check_safe_entries(trace: Trace, ctl: Health) -> list[int]:
     """Safe mode only for a stated cause (stale predictions: the predictor never left), never
     after the trial's last frame was answered, and not the controller's mode after the trial."""
     safe = [c.seq for c in trace.commands if c.mode == "safe"]
@@ -100,7 +100,7 @@ def test_a_realtime_trial_accounts_for_every_frame_and_ends_without_a_false_alar
         assert result.end == "max_frames" and result.frames == spec.max_frames, result
         time.sleep(0.5)  # a false alarm after the end would come within stale_ms
         h = check_accounting(stack, stack.driver.trace, spec.max_frames)
-        safe = check_safe_entries(stack.driver.trace, h["controller"], spec.max_frames)
+        safe = check_safe_entries(stack.driver.trace, h["controller"])
     with capsys.disabled():
         print(
             f"\n[realtime] {spec.max_frames} frames; superseded: predictor "
@@ -144,7 +144,7 @@ def test_a_stalled_service_answers_the_newest_frame_when_it_resumes(
         assert "r" in out and out["r"].end == "max_frames", out
         trace = stack.driver.trace
         h = check_accounting(stack, trace, spec.max_frames)
-        check_safe_entries(trace, h["controller"], spec.max_frames)
+        check_safe_entries(trace, h["controller"])
     missed = range(first, last)  # frames published while the service was stopped
     if stalled == "predictor":
         done = {p.seq for p in trace.predictions if p.model == FOLLOWED}
