@@ -81,6 +81,11 @@ TIP_CYLINDER_M = 0.012  # cylindrical part of the capsule; tip cap centre at x =
 HORIZONS_FRAMES = (0, 5, 10, 15, 20)  # tau_f; 0 is detection
 P_THRESH_COUNTS = 8.0  # contact threshold on tared Pdc (original code)
 DQ_THRESH_M = 5e-5  # end-effector displacement per frame above which a contact frame is slip
+# Sliding labels: the skin slides over the object faster than the paper's per-frame threshold
+# read as a speed (5 mm/s). Measured on a quick collection, the simulated sliding speed is
+# bimodal: frames of the slip procedure slide at cm/s, static ones under 1 mm/s, and a 1 mm/s
+# threshold would move under 5% of the slip frames.
+SLIP_SPEED_THRESH_M_S = DQ_THRESH_M / FRAME_DT
 LABEL_NO_CONTACT, LABEL_STATIC, LABEL_SLIP = -1, 0, 1
 LABEL_UNKNOWN = -2  # contact frames of recordings without kinematics (no slip label possible)
 

@@ -178,6 +178,7 @@ class SlipPrediction(_Message, frozen=True, kw_only=True):
     horizon_frames: Annotated[int, Meta(ge=0)]
     probability: Annotated[float, Meta(ge=0.0, le=1.0)]
     slip: bool
+    contact: bool = True  # False: the frame is out of contact, so never slip (probability 0)
     latency_ns: Annotated[int, Meta(ge=0)] = 0  # frame received -> prediction published
     run: int = 0  # the trial attempt of the baseline it was tared with (SensorBaseline.run)
 
@@ -218,6 +219,7 @@ class TrialResult(_Message, frozen=True, kw_only=True):
     end: str  # "done" (the controller's §3.6 rules), "max_frames", or "aborted: <why>"
     pinned_force: Annotated[float, Meta(ge=0.0)] = 0.0  # N at the start of the hold
     run: Seq = 0  # the spec's attempt id
+    slide_onset: int = -1  # frame the skin first slid over the object (>= 3 frames); -1 never
 
 
 class TrialTrace(_Message, frozen=True, kw_only=True):

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from slipguard.arm.world import World
-from slipguard.constants import REST_FRAMES
+from slipguard.constants import LABEL_SLIP, LABEL_STATIC, REST_FRAMES, SLIP_SPEED_THRESH_M_S
 from slipguard.messages import ArmState, ContactState, VelocityCommand
+from slipguard.tactile.labels import frame_sliding_speed, slip_onset
 
 DROP_M = 0.02  # the object counts as dropped once it has fallen this far from its pinned spot
 
@@ -34,20 +35,38 @@ class PlaneScenario:
 
 class ScenarioCore:
     """What the arm service steps: frame 0, then one 10 ms frame per command (the scenario's
-    `_step` sets up its phases); `dropped` is its ground truth of failure."""
+    `_step` sets up its phases); `dropped` and `slide_onset` are its ground truth."""
 
     world: World
+    hold_frame: int  # the frame the object is first held (pinned or squeezed)
+
+    def __init__(self) -> None:
+        self.sliding_speeds: list[float] = []  # per frame stepped (m/s, the skin over objects)
 
     def close(self) -> None:
         self.world.close()
 
     def start(self) -> tuple[ArmState, ContactState]:
         """Frame 0, before any command."""
-        return self._step(np.zeros(3))
+        return self._recorded(self._step(np.zeros(3)))
 
     def on_command(self, cmd: VelocityCommand) -> tuple[ArmState, ContactState]:
         """The next frame under `cmd` (its seq is the frame it answers)."""
-        return self._step(np.asarray(cmd.linear, float), np.asarray(cmd.angular, float))
+        v, w = np.asarray(cmd.linear, float), np.asarray(cmd.angular, float)
+        return self._recorded(self._step(v, w))
+
+    @property
+    def slide_onset(self) -> int | None:
+        """The first frame (seq) of the first run of true sliding (>= ONSET_MIN_FRAMES frames
+        faster than SLIP_SPEED_THRESH_M_S) since the hold began; None if the skin never slid."""
+        speeds = np.asarray(self.sliding_speeds[self.hold_frame :])
+        onset = slip_onset(np.where(speeds > SLIP_SPEED_THRESH_M_S, LABEL_SLIP, LABEL_STATIC))
+        return None if onset is None else onset + self.hold_frame
+
+    def _recorded(self, state: tuple[ArmState, ContactState]) -> tuple[ArmState, ContactState]:
+        contact = state[1]
+        self.sliding_speeds.append(frame_sliding_speed(contact.normal_force, contact.slip_velocity))
+        return state
 
     def _step(self, v: np.ndarray, w: np.ndarray | None = None) -> tuple[ArmState, ContactState]:
         raise NotImplementedError
@@ -57,7 +76,9 @@ class PlaneArmCore(ScenarioCore):
     """Steps the world one frame per command; pins the object after the rest frames."""
 
     def __init__(self, scenario: PlaneScenario) -> None:
+        super().__init__()
         self.scenario = scenario
+        self.hold_frame = scenario.rest_frames
         self.world = World(scenario.object, scene="plane", seed=scenario.seed)
         self.world.reset_tip(*self.world.approach_pose(clearance=0.03))
         self.seq = 0
@@ -65,7 +86,7 @@ class PlaneArmCore(ScenarioCore):
         self.pinned_force = 0.0
 
     def _step(self, v: np.ndarray, w: np.ndarray | None = None) -> tuple[ArmState, ContactState]:
-        if self.seq == self.scenario.rest_frames:
+        if self.seq == self.hold_frame:
             hold = self.world.spec.hold_force_n
             self.pinned_force = self.world.pin(self.scenario.pin_factor * hold)
             self.pin_position = self.world.object_pose()[0]

@@ -44,6 +44,7 @@ def trial_result(spec: TrialSpec, arm: ScenarioCore, frames: int, end: str) -> T
         end=end,
         pinned_force=float(arm.pinned_force),
         run=spec.run,
+        slide_onset=-1 if arm.slide_onset is None else arm.slide_onset,
     )
 
 

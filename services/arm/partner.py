@@ -301,7 +301,9 @@ class PartnerArmCore(ScenarioCore):
     the object after the rest frames and then moves it about (§3.7)."""
 
     def __init__(self, scenario: PartnerScenario) -> None:
+        super().__init__()
         self.scenario = scenario
+        self.hold_frame = scenario.rest_frames  # the squeeze
         self.world = World(scenario.object, scene="plane", seed=scenario.seed, wall=False)
         spec = self.world.spec
         self.squeeze_target_n = scenario.squeeze_factor * spec.hold_force_n

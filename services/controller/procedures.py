@@ -24,9 +24,9 @@ from slipguard.constants import (
     X_ELECTRODES,
     X_PDC,
 )
-from slipguard.controller.normal import contact_normal
 from slipguard.controller.survey import SurveyController, SurveyGains
 from slipguard.geometry import quat_to_matrix
+from slipguard.tactile.normal import contact_normal
 
 
 class Phase(IntEnum):

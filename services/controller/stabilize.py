@@ -2,7 +2,8 @@
 rules of §3.6, limits, and a watchdog. A pure core: messages and `now_ns` in, commands out.
 
 v(t+1) = delta N(t) while slip is predicted at the configured horizon, else 0, where N(t) is
-the Wettels contact normal (toward the object) in the world frame. The controller becomes
+the Wettels contact normal (toward the object) in the world frame; it never presses on a frame
+out of contact (the predictor's or its own Pdc test). The controller becomes
 active on contact (tared Pdc over a threshold); once slip was first predicted it ends the trial
 after `no_slip_end_s` without slip or `trial_max_s` in all; if slip is never predicted during
 the exit, the trial ends `no_slip_end_s` after contact (the finger has left: a drop). A stale
@@ -24,10 +25,10 @@ from slipguard.constants import (
     X_ELECTRODES,
     X_PDC,
 )
-from slipguard.controller.normal import contact_normal
 from slipguard.geometry import quat_to_matrix
 from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction
 from slipguard.messages import VelocityCommand as Cmd
+from slipguard.tactile.normal import contact_normal
 
 MODES = ("waiting", "settle", "exit", "stabilize", "done", "safe")
 
@@ -183,7 +184,7 @@ class Stabilizer:
             self.mode, self._active_since = "stabilize", seq
         if self.mode == "done":
             return np.zeros(3)
-        return self._stabilize(pred.slip, seq)
+        return self._stabilize(pred.slip and pred.contact and in_contact, seq)
 
     def _stabilize(self, slip: bool, seq: int) -> np.ndarray:
         c = self.config

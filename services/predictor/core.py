@@ -1,5 +1,8 @@
 """The predictor service's pure core: frames in, one SlipPrediction per served model out.
 
+A frame out of contact (tared Pdc under the labels' contact threshold) is never slip: its
+predictions say `contact=False`, `slip=False`, probability 0, whatever the model computed.
+
 Models are swapped and rolled back between two frames (the shell calls `swap` from the same
 loop that calls `on_frame`), so no frame is missed or answered twice. A candidate model is
 validated by `SlipModel` before it replaces anything (card, sha256, input size, a finite test
@@ -10,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from slipguard.constants import P_THRESH_COUNTS, X_PDC
 from slipguard.messages import BioTacFrame, SensorBaseline, SlipPrediction
 from slipguard.predictor.models import ModelCard, RegistryError, decode_card
 from slipguard.predictor.runtime import SlipModel, StreamingPredictor
@@ -57,16 +61,19 @@ class PredictorCore:
         if not infer:
             self._stream.feed(frame.vector() - self.baseline)
             return []
-        probs = self._stream.push(frame.vector() - self.baseline)
+        tared = frame.vector() - self.baseline
+        probs = self._stream.push(tared)
         labels = self._stream.labels
+        contact = bool(tared[X_PDC] >= P_THRESH_COUNTS)  # as the labels define contact
         return [
             SlipPrediction(
                 seq=frame.seq,
                 stamp_ns=frame.stamp_ns,
                 model=name,
                 horizon_frames=self._models[name].card.horizon.frames,
-                probability=float(min(max(p, 0.0), 1.0)),
-                slip=bool(label == 1),
+                probability=float(min(max(p, 0.0), 1.0)) if contact else 0.0,
+                slip=bool(label == 1) and contact,
+                contact=contact,
                 run=self.run,
             )
             for name, p, label in zip(self.names, probs, labels, strict=True)

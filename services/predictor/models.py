@@ -111,6 +111,7 @@ class DatasetCard(_Strict):
     manifest_sha256: str
     seed: int | None
     n_trials: Count
+    labels: str = "paper"  # label scheme trained on (slipguard.tactile.labels); older cards: paper
 
 
 class TrainingCard(_Strict):

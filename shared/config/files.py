@@ -6,7 +6,7 @@ Every section has defaults that run with no set-up; a file only names what it ch
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, Literal, TypeVar
 
 import msgspec
 from msgspec import Meta
@@ -16,6 +16,7 @@ from slipguard.constants import (
     NOVEL_OBJECT,
     OBJECTS,
     P_THRESH_COUNTS,
+    SLIP_SPEED_THRESH_M_S,
     TARGET_PDC,
     TRIALS_PER_PRESSURE,
 )
@@ -27,7 +28,8 @@ class ConfigError(UserError, ValueError):
 
 
 class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
-    """Data collection of §3.2 and labelling of §3.3."""
+    """Data collection of §3.2 and its labels: the skin's true sliding by default, the
+    paper's §3.3 end-effector motion with `labels = "paper"`."""
 
     objects: list[str] = msgspec.field(default_factory=lambda: list(OBJECTS))
     target_pdc: list[Annotated[float, Meta(gt=0)]] = msgspec.field(
@@ -35,8 +37,10 @@ class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     )
     repetitions: Annotated[int, Meta(ge=1)] = TRIALS_PER_PRESSURE  # per pressure and procedure
     procedures: list[str] = msgspec.field(default_factory=lambda: ["slip", "static"])
+    labels: Literal["sliding", "tangential", "paper"] = "sliding"  # slipguard.tactile.labels
     p_thresh: Annotated[float, Meta(ge=0)] = P_THRESH_COUNTS  # contact threshold, tared Pdc
-    dq_thresh: Annotated[float, Meta(ge=0)] = DQ_THRESH_M  # slip threshold, m per frame
+    dq_thresh: Annotated[float, Meta(ge=0)] = DQ_THRESH_M  # m per frame (tangential, paper)
+    slip_speed_thresh: Annotated[float, Meta(ge=0)] = SLIP_SPEED_THRESH_M_S  # m/s (sliding)
     tilt_deg: Annotated[float, Meta(ge=0, le=45)] = 15.0  # range of the two random rotations
     survey_speed_min: Annotated[float, Meta(ge=0, le=0.05)] = 0.01  # m/s; the max is 0.05
 

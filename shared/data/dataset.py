@@ -42,7 +42,9 @@ class Trial:
     """One recorded trial: raw BioTac counts, kinematics, labels and metadata.
 
     Arrays have one row per 10 ms frame. `slip_speed` and `normal_force` are simulation ground
-    truth (NaN for real recordings). `label` is -1 (no contact, dropped), 0 (static) or 1 (slip).
+    truth (NaN for real recordings); `tip_orientation` is NaN where a source has none (and in
+    files written before it was stored). `label` is -1 (no contact, dropped), 0 (static) or
+    1 (slip), under the scheme `meta["labels"]` names (`slipguard.tactile.labels`).
     """
 
     meta: dict[str, Any]
@@ -56,19 +58,24 @@ class Trial:
     label: np.ndarray  # (N,) int8
     slip_speed: np.ndarray = field(default=None)  # (N,) float64, m/s
     normal_force: np.ndarray = field(default=None)  # (N,) float64, N
+    tip_orientation: np.ndarray = field(default=None)  # (N, 4) float64, quaternion x y z w
 
     ARRAYS = ("electrodes", "pac", "pdc", "tdc", "tac", "baseline", "tip_position", "label",
-              "slip_speed", "normal_force")  # fmt: skip
+              "slip_speed", "normal_force", "tip_orientation")  # fmt: skip
+    OPTIONAL = ("tip_orientation",)  # absent from older files: read as NaN
 
     def __post_init__(self) -> None:
         n = len(self.pdc)
         nan = np.full(n, np.nan)
         self.slip_speed = nan if self.slip_speed is None else self.slip_speed
         self.normal_force = nan.copy() if self.normal_force is None else self.normal_force
+        if self.tip_orientation is None:
+            self.tip_orientation = np.full((n, 4), np.nan)
         shapes = {
             "electrodes": (n, N_ELECTRODES), "pac": (n, PAC_PER_FRAME), "pdc": (n,),
             "tdc": (n,), "tac": (n,), "baseline": (N_ELECTRODES + PAC_PER_FRAME + 3,),
             "tip_position": (n, 3), "label": (n,), "slip_speed": (n,), "normal_force": (n,),
+            "tip_orientation": (n, 4),
         }  # fmt: skip
         for name, shape in shapes.items():
             got = np.shape(getattr(self, name))
@@ -158,9 +165,11 @@ def read_trial(path: Path, sha256: str | None = None) -> Trial:
     try:
         with zipfile.ZipFile(io.BytesIO(data)) as zf:
             meta = json.loads(zf.read("meta.json"))
+            stored = set(zf.namelist())
             arrays = {
                 name: np.lib.format.read_array(io.BytesIO(zf.read(f"{name}.npy")))
                 for name in Trial.ARRAYS
+                if name not in Trial.OPTIONAL or f"{name}.npy" in stored
             }
     except (zipfile.BadZipFile, KeyError, ValueError, EOFError, OSError) as err:
         raise DatasetError(f"{path}: not a readable slipguard trial ({err})") from None

@@ -219,8 +219,8 @@ def trace_arrays(trace: Trace, model: str) -> dict[str, np.ndarray]:
     """Per-frame arrays of a trial (experiment_stats' record format): tared Pdc, tip, contact
     normal in the world (Wettels, NaN where unknown), command, mode, the followed model's
     probability and class, object position."""
-    from slipguard.controller.normal import contact_normal
     from slipguard.geometry import quat_to_matrix
+    from slipguard.tactile.normal import contact_normal
 
     frames = sorted(trace.frames, key=lambda f: f.seq)
     arm = {a.seq: a for a in trace.arm}
@@ -279,7 +279,7 @@ def result_row(planned: PlannedTrial, result: TrialResult, arrays: dict) -> dict
         "trial": s.trial, "scenario": s.scenario, "object": s.object, "feature": planned.feature,
         "tau": planned.tau, "repetition": planned.repetition, "model": s.model, "seed": s.seed,
         "ramp": s.ramp, "dropped": result.dropped, "end": result.end, "frames": result.frames,
-        "pinned_force": result.pinned_force,
+        "pinned_force": result.pinned_force, "slide_onset": result.slide_onset,
     }  # fmt: skip
 
 

@@ -45,7 +45,7 @@ from slipguard.data.dataset import (
 )
 from slipguard.data.split import held_out_repetitions
 from slipguard.pool import spawn_map
-from slipguard.tactile.labels import label_frames
+from slipguard.tactile.labels import LABEL_SCHEMES, frame_sliding_speed, trial_labels
 
 APPROACH_GAP_M = 0.004  # start this far above the surface: a short, untouched descent
 MAX_TRIAL_S = 8.0  # hard cap on a trial's length
@@ -119,7 +119,7 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
     offset = rng.uniform(-0.004, 0.004, size=2)
     procedure = CollectionProcedure(plan)
     sensor = BioTacModel(seed=seed, noise_seed=tseed)
-    rows, tips, slip_speed, normal_force = [], [], [], []
+    rows, tips, turns, slip_speed, normal_force = [], [], [], [], []
     with World(spec.object, scene="table", fixed_object=True, seed=tseed) as world:
         world.reset_tip(_start_position(world, offset), start_orientation(*rolls))
         velocity = np.zeros(3)
@@ -129,18 +129,15 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
             raw = np.array([*frame.electrodes, *frame.pac, frame.pdc, frame.tdc, frame.tac], float)
             rows.append(raw)
             tips.append(arm.tip_position)
+            turns.append(arm.tip_orientation)
             fn = np.asarray(contact.normal_force)
-            speed = np.linalg.norm(np.asarray(contact.slip_velocity), axis=1)
-            slip_speed.append(float(np.mean(np.where(fn > 0, speed, 0.0))))
+            slip_speed.append(frame_sliding_speed(fn, contact.slip_velocity))
             normal_force.append(float(fn.mean()))
             velocity = procedure.step(raw, np.asarray(arm.tip_orientation))
             if procedure.done:
                 break
     raw = np.array(rows)
     baseline = procedure.baseline if procedure.baseline is not None else raw.mean(axis=0)
-    tip_position = np.array(tips)
-    tared_pdc = raw[:, X_PDC] - baseline[X_PDC]
-    label = label_frames(tared_pdc, tip_position, config.p_thresh, config.dq_thresh)
     meta = {
         "format_version": FORMAT_VERSION,
         "source": "sim",
@@ -152,14 +149,19 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
         "split": spec.split,
         "seed": seed,
         "trial_seed": tseed,
-        "thresholds": {"p_thresh": config.p_thresh, "dq_thresh": config.dq_thresh},
+        "labels": config.labels,
+        "thresholds": {
+            "p_thresh": config.p_thresh,
+            "dq_thresh": config.dq_thresh,
+            "slip_speed_thresh": config.slip_speed_thresh,
+        },
         "survey_speed": plan.survey_speed,
         "survey_angle": plan.survey_angle,
         "rotations_deg": [float(r) for r in rolls],
         "reached_target": bool(procedure.reached_target),
     }
     u16 = raw.round().astype(np.uint16)
-    return Trial(
+    trial = Trial(
         meta=meta,
         electrodes=u16[:, X_ELECTRODES],
         pac=u16[:, X_PAC],
@@ -167,11 +169,14 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
         tdc=u16[:, X_TDC],
         tac=u16[:, X_TAC],
         baseline=baseline,
-        tip_position=tip_position,
-        label=label,
+        tip_position=np.array(tips),
+        label=np.zeros(len(raw), np.int8),
         slip_speed=np.array(slip_speed),
         normal_force=np.array(normal_force),
+        tip_orientation=np.array(turns),
     )
+    trial.label = trial_labels(trial, config.labels)
+    return trial
 
 
 def _start_position(world: Any, offset: np.ndarray) -> np.ndarray:
@@ -181,22 +186,21 @@ def _start_position(world: Any, offset: np.ndarray) -> np.ndarray:
 
 
 def label_agreement(trial: Trial) -> dict[str, int]:
-    """Counts of kinematic labels (§3.3) against the simulator's true sliding (contact frames).
-
-    True slip: the skin slides over the object faster than the label threshold's speed.
-    """
+    """Contact frames, the stored labels, and the slip frames of every label scheme; the
+    stored labels' disagreement with the skin's true sliding counted both ways."""
     contact = trial.label != LABEL_NO_CONTACT
-    dq_speed = trial.meta["thresholds"]["dq_thresh"] * FRAME_HZ
-    truth = trial.slip_speed > dq_speed
     kin = trial.label == LABEL_SLIP
-    return {
+    counts = {
         "contact": int(contact.sum()),
-        "slip": int((kin & contact).sum()),
+        "slip": int(kin.sum()),
         "static": int((trial.label == LABEL_STATIC).sum()),
-        "true_slip": int((truth & contact).sum()),
-        "slip_not_sliding": int((kin & ~truth & contact).sum()),
-        "static_but_sliding": int((~kin & truth & contact).sum()),
     }
+    by_scheme = {s: trial_labels(trial, s) == LABEL_SLIP for s in LABEL_SCHEMES}
+    counts |= {f"slip_{s}": int((slip & contact).sum()) for s, slip in by_scheme.items()}
+    truth = by_scheme["sliding"]
+    counts["slip_not_sliding"] = int((kin & ~truth & contact).sum())
+    counts["static_but_sliding"] = int((~kin & truth & contact).sum())
+    return counts
 
 
 def _collect_one(args: tuple[CollectionTrial, int, CollectConfig, str]) -> dict[str, Any]:
@@ -221,7 +225,7 @@ def _collect_one(args: tuple[CollectionTrial, int, CollectConfig, str]) -> dict[
 
 
 def summarize(entries: list[dict[str, Any]]) -> dict[str, Any]:
-    """Label counts and kinematic-vs-true disagreement per procedure."""
+    """Label counts per scheme and the stored labels' disagreement with sliding, per procedure."""
     out: dict[str, Any] = {}
     for procedure in sorted({e["procedure"] for e in entries}):
         chosen = [e for e in entries if e["procedure"] == procedure]

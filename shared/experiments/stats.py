@@ -304,6 +304,27 @@ def _modes(trace: Mapping[str, Any]) -> np.ndarray:
     return np.asarray(trace["mode"]).astype(str)
 
 
+@dataclass(frozen=True)
+class ExitTiming:
+    """A plane trial's closed-loop timing (frames): from the exit's start to the first slip
+    said (the controller's first stabilize frame), and the lead of that response on the true
+    onset of sliding (positive: before the skin slid). None where a trial has no such event."""
+
+    response: int | None
+    lead: int | None
+
+
+def exit_timing(modes: Sequence[str], slide_onset: int) -> ExitTiming:
+    """The timing of one trial from its controller modes and the arm's `slide_onset` (-1:
+    the skin never slid)."""
+    modes = list(modes)
+    said = modes.index("stabilize") if "stabilize" in modes else None
+    start = modes.index("exit") if "exit" in modes else None
+    response = said - start if said is not None and start is not None else None
+    lead = slide_onset - said if said is not None and slide_onset >= 0 else None
+    return ExitTiming(response, lead)
+
+
 def first_engaged(trace: Mapping[str, Any]) -> int | None:
     """The first frame in contact with the controller engaged (mode exit/stabilize), or None."""
     _frames(trace, "mode")

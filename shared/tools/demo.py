@@ -3,7 +3,8 @@
 Collects a small simulated dataset and trains two slip models on it (once; both are kept in
 `--out`), starts the four services as processes over zenoh, runs fixed-plane trials (§3.6)
 with the predictor (tau_f = 10 frames, 100 ms ahead) and with the detector (tau_f = 0) steering
-the controller, prints the success table and stops the stack.
+the controller, prints the success table with each controller's timing (how soon after the exit
+it pressed, and how far ahead of the skin's true sliding) and stops the stack.
 """
 
 from __future__ import annotations
@@ -13,9 +14,12 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from slipguard.bus.keys import Keys, prefix_for
+from slipguard.experiments.campaigns import trace_arrays
+from slipguard.experiments.stats import ExitTiming, exit_timing
 from slipguard.markdown import md_table
 from slipguard.messages import TrialResult
 from slipguard.stack.bringup import stack_up
@@ -46,19 +50,30 @@ def prepare(out: Path) -> Path:
     return registry
 
 
-def success_table(results: list[TrialResult]) -> str:
-    """Markdown: per model and object, trials held (not dropped) out of trials run."""
-    held: dict[str, dict[str, list[bool]]] = defaultdict(lambda: defaultdict(list))
-    for r in results:
-        held[r.model][r.object].append(not r.dropped)
+def success_table(results: list[TrialResult], timings: list[ExitTiming]) -> str:
+    """Markdown: per model and object, trials held (not dropped) out of trials run, and the
+    closed-loop timing: frames from the exit to the first slip said, and its lead on the true
+    onset of sliding (medians over the trials that have them)."""
+    cells: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for r, t in zip(results, timings, strict=True):
+        cells[r.model][r.object].append((not r.dropped, t))
     rows = []
-    for model, per_object in held.items():
+    for model, per_object in cells.items():
         role = "prediction, 100 ms" if model == PREDICTOR else "detection"
-        every = [h for hs in per_object.values() for h in hs]
-        for obj, hs in [*per_object.items(), ("all", every)]:
-            rows.append([f"{model} ({role})", obj, f"{sum(hs)} / {len(hs)}",
-                         f"{sum(hs) / len(hs):.0%}"])  # fmt: skip
-    return md_table(["controller follows", "object", "held / trials", "success"], rows)
+        every = [c for cs in per_object.values() for c in cs]
+        for obj, cs in [*per_object.items(), ("all", every)]:
+            held = sum(h for h, _ in cs)
+            rows.append([f"{model} ({role})", obj, f"{held} / {len(cs)}",
+                         f"{held / len(cs):.0%}", _median([t.response for _, t in cs]),
+                         _median([t.lead for _, t in cs])])  # fmt: skip
+    header = ["controller follows", "object", "held / trials", "success",
+              "exit to slip said (frames)", "lead on sliding (frames)"]  # fmt: skip
+    return md_table(header, rows)
+
+
+def _median(values: list[int | None]) -> str:
+    got = [v for v in values if v is not None]
+    return f"{np.median(got):+.0f} (n={len(got)})" if got else "-"
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -70,17 +85,25 @@ def run_demo(args: argparse.Namespace) -> int:
         router=args.router,
     )
     results: list[TrialResult] = []
+    timings: list[ExitTiming] = []
     with open(args.out / "stack.log", "w") as log, stack_up(plan, out=log) as (launcher, session):
         print(f"demo: stack up ({len(plan.nodes)} processes), endpoint {plan.endpoint}")
-        driver = StackDriver(session, Keys(plan.prefix))
+        driver = StackDriver(session, Keys(plan.prefix), record="controller")
         jobs = [(m, o, k) for m in (PREDICTOR, DETECTOR) for o in objects
                 for k in range(args.trials)]  # fmt: skip
         for i, (model, obj, k) in enumerate(tqdm(jobs, desc="trials", unit="trial")):
             results.append(driver.run(plane_trial(i, obj, model, seed=args.seed + k)))
+            modes = trace_arrays(driver.trace, model)["mode"]
+            timings.append(exit_timing(modes, results[-1].slide_onset))
         driver.close()
     codes = launcher.codes
     print()
-    print(success_table(results))
+    print(success_table(results, timings))
+    print(
+        "\nexit to slip said: frames from the start of the exit to the controller's first "
+        "press; lead on sliding: frames from that press to the skin's first sliding "
+        "(positive: before it slid; from the arm's ground truth)."
+    )
     ends = defaultdict(int)
     for r in results:
         ends[r.end.split(":")[0]] += 1

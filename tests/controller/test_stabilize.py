@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from slipguard.constants import X_PDC
-from slipguard.controller.normal import contact_normal
 from slipguard.controller.stabilize import Stabilizer, StabilizerConfig
 from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction
+from slipguard.tactile.normal import contact_normal
 
 BASE = np.array([3300.0] * 19 + [2040.0] * 22 + [800.0, 1940.0, 2040.0])
 IDENTITY = [0.0, 0.0, 0.0, 1.0]

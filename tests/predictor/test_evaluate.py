@@ -42,8 +42,9 @@ SECTIONS = (
     "## 2. BioTac channel relevance (Table 1",
     "## 3. Slip detection: feature comparison (Fig. 9",
     "## 4. Slip prediction: horizons (Fig. 10",
-    "## 5. Forest size trade-off",
-    "## 6. Class balance",
+    "## 5. Lead time",
+    "## 6. Forest size trade-off",
+    "## 7. Class balance",
     "## Appendix",
 )
 PNGS = ("fig7_classifiers.png", "fig7_radial.png", "table1_channels.png", "fig9_features.png",
@@ -318,3 +319,22 @@ def test_results_of_another_dataset_are_refused(quick_run, dataset):
     other = msgspec.structs.replace(QUICK_EVALUATE, objects=["ball", "box"])
     with pytest.raises(UserError, match="another dataset"):
         evaluate(dataset, out, other, progress=False)
+
+
+def test_lead_times_are_measured_on_every_slip_test_trial_of_each_forest_fit(quick_run, dataset):
+    out, run = quick_run
+    slip_tests = {
+        o: sum(t.meta["split"] == "test" and t.meta["procedure"] == "slip" for t in dataset
+               if t.meta["object"] == o)
+        for o in dataset_objects(dataset)
+    }  # fmt: skip
+    forests = [row for r in read_records(out).values() for row in r["rows"]
+               if row["classifier"] == "forest" and row["strategy"] == "S3"]  # fmt: skip
+    assert forests
+    for row in forests:
+        assert row["lead_n"] == len(row["leads"]) == slip_tests[row["object"]] > 0
+        said = [(x, a) for x, a in zip(row["leads"], row["approaches"], strict=True) if x != -999]
+        assert all(x <= a for x, a in said)  # never ahead by more than the approach
+    text = run.report.read_text()
+    lead = text[text.index("## 5. Lead time") : text.index("## 6.")]
+    assert lead.count("| S3 |") == 4 and "tau_f 10:" in lead  # 2 features x 2 horizons

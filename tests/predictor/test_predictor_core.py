@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from msgspec.structs import replace
 
+from slipguard.constants import P_THRESH_COUNTS, X_PDC
 from slipguard.messages import BioTacFrame, SensorBaseline
 from slipguard.predictor.core import PredictorCore
 from slipguard.predictor.models import (
@@ -25,6 +26,7 @@ from slipguard.predictor.training.export import (
     model_name,
 )
 from slipguard.tactile.features import make_feature
+from slipguard.tactile.labels import slip_onset
 
 FOREST = {"n_estimators": 10, "max_leaf_nodes": 64}
 
@@ -34,10 +36,12 @@ def setup(quick_dataset, tmp_path_factory):
     data = TrainingData(quick_dataset)
     registry = Registry(tmp_path_factory.mktemp("registry"))
     names = {}
-    for key, feature, tau, seed in [("a", "delta", 5, 0), ("b", "delta", 5, 1),
-                                    ("single", "single", 10, 0)]:  # fmt: skip
+    coarse = {"n_estimators": 3, "max_leaf_nodes": 4}  # "b": answers unlike "a" near the slip
+    for key, feature, tau, seed, params in [("a", "delta", 5, 0, FOREST),
+                                            ("b", "delta", 5, 1, coarse),
+                                            ("single", "single", 10, 0, FOREST)]:  # fmt: skip
         name = model_name(f"{feature}-forest", tau, "S2")
-        job = ModelJob(name, make_feature(feature), "forest", FOREST, tau)
+        job = ModelJob(name, make_feature(feature), "forest", params, tau)
         card, onnx = export_fitted(job, fit_job(job, data, seed=seed, n_jobs=1), data)
         names[key] = (card, onnx)
     registry.write(*names["a"])
@@ -66,9 +70,21 @@ def test_predictions_match_the_model_on_tared_features(setup):
     got = [core.on_frame(f)[0] for f in frames]
     feats = make_feature("delta").batch(trial.tared())
     want = model.predict(feats.astype(np.float32))[1]
-    np.testing.assert_allclose([p.probability for p in got], want, atol=1e-5)
+    contact = trial.tared()[:, X_PDC] >= P_THRESH_COUNTS
+    assert 0 < contact.sum() < len(frames)
+    np.testing.assert_array_equal([p.contact for p in got], contact)
+    on = [p for p, c in zip(got, contact, strict=True) if c]
+    np.testing.assert_allclose([p.probability for p in on], want[contact], atol=1e-5)
     assert [p.seq for p in got] == list(range(len(frames)))
     assert all(p.horizon_frames == 5 for p in got)
+
+
+def test_a_frame_out_of_contact_is_never_slip(setup):
+    registry, names, trial = setup
+    core = PredictorCore([load_model(registry.model_dir(names["a"][0].name))])
+    core.on_baseline(baseline_of(trial))
+    off = [p for f in frames_of(trial) for p in core.on_frame(f) if not p.contact]
+    assert off and all(not p.slip and p.probability == 0.0 for p in off)
 
 
 def test_a_superseded_frame_enters_the_history_so_the_next_answer_is_unchanged(setup):
@@ -95,28 +111,31 @@ def test_swap_between_frames_answers_every_frame_once_and_rolls_back(setup):
     core = PredictorCore([load_model(registry.model_dir(names["a"][0].name))])
     core.on_baseline(baseline_of(trial))
     frames = list(frames_of(trial))
+    a = slip_onset(trial.label) - 10  # swapped in contact, before and during the slip
+    b = a + 40
+    assert (trial.tared()[a:b, X_PDC] >= P_THRESH_COUNTS).all()
     answered = []
-    for f in frames[:40]:
+    for f in frames[:a]:
         answered += core.on_frame(f)
     card_b, onnx_b = names["b"]
     core.swap(encode_card(card_b), onnx_b)
-    for f in frames[40:80]:
+    for f in frames[a:b]:
         answered += core.on_frame(f)
     core.rollback(card_b.name)
-    for f in frames[80:]:
+    for f in frames[b:]:
         answered += core.on_frame(f)
     assert [p.seq for p in answered] == list(range(len(frames)))  # none missed, none twice
-    # frames 40-79 were answered by the swapped-in fit, the rest by the first one
-    swapped = [p.probability for p in answered[40:80]]
+    # frames a to b-1 were answered by the swapped-in fit, the rest by the first one
+    swapped = [p.probability for p in answered[a:b]]
     first = PredictorCore([load_model(registry.model_dir(card_b.name))])
     first.on_baseline(baseline_of(trial))
     originals = [first.on_frame(f)[0].probability for f in frames]
-    assert swapped != originals[40:80]
+    assert swapped != originals[a:b]
     alone_b = PredictorCore([SlipModel(card_b, onnx_b)])  # b fed every frame from the start
     alone_b.on_baseline(baseline_of(trial))
     b_all = [alone_b.on_frame(f)[0].probability for f in frames]
-    assert swapped == b_all[40:80]  # the swap kept the feature history
-    assert [p.probability for p in answered[80:]] == originals[80:]
+    assert swapped == b_all[a:b]  # the swap kept the feature history
+    assert [p.probability for p in answered[b:]] == originals[b:]
     assert core.cards()[card_b.name].onnx_sha256 == names["a"][0].onnx_sha256
     with pytest.raises(ModelError, match="roll back"):
         core.rollback(card_b.name)

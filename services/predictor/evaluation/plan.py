@@ -83,6 +83,7 @@ class EvaluateConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """
 
     objects: list[str] = msgspec.field(default_factory=list)
+    labels: Literal["", "sliding", "tangential", "paper"] = ""  # "" = as the dataset holds them
     strategies: list[str] = _listed(*STRATEGIES)
     horizons: list[Annotated[int, Meta(ge=0)]] = msgspec.field(
         default_factory=lambda: list(HORIZONS)

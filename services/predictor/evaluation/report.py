@@ -20,6 +20,7 @@ from slipguard.constants import FRAME_HZ
 from slipguard.markdown import md_table
 from slipguard.predictor.classifiers import FOREST_DEFAULTS
 from slipguard.predictor.evaluation import plots
+from slipguard.predictor.evaluation.lead import NEVER, LeadSummary, summarize
 from slipguard.predictor.evaluation.plan import (
     EVAL_N_ESTIMATORS,
     EVAL_TREES_NOTE,
@@ -358,10 +359,76 @@ def section_fig10(res: Results, config: EvaluateConfig, out: Path) -> list[str]:
     return [*text, f"![Fig. 10]({png.name})\n"]
 
 
+def pooled_leads(res: Results, feature: str, tau: int, strategy: str) -> LeadSummary | None:
+    """The lead summary of one (feature, tau_f) over every object's test trials (pooled)."""
+    rows = [res._index.get((feature, "forest", tau, strategy, o)) for o in res.objects]
+    rows = [r for r in rows if r is not None and "leads" in r]
+    if not rows:
+        return None
+    leads = [None if x == NEVER else x for r in rows for x in r["leads"]]
+    return summarize(leads, [a for r in rows for a in r["approaches"]])
+
+
+def false_alarm_rate(res: Results, feature: str, tau: int, strategy: str) -> float:
+    """Pooled fp / (fp + tn) of the test frames: "slip" said where the target is static."""
+    rows = [res._index.get((feature, "forest", tau, strategy, o)) for o in res.objects]
+    fp = sum(r["fp"] for r in rows if r is not None)
+    tn = sum(r["tn"] for r in rows if r is not None)
+    return fp / (fp + tn) if fp + tn else float("nan")
+
+
+def section_lead(res: Results, config: EvaluateConfig) -> list[str]:
+    """Lead time: frames from the first slip said to the true onset of sliding, per tau_f."""
+    feats = expand(config.horizon_features, config)
+    taus = sorted(config.horizons)
+    text = [
+        "## 5. Lead time: does prediction predict?\n",
+        "On the test trials with a slip onset (the first run of >= 3 frames of true sliding), "
+        'the frames between the first "slip" the model says, from the static approach to the '
+        "onset on, and the onset: positive = ahead of the slip, 0 = on its first frame. The "
+        "most a lead can be is the approach's length. False alarms: the share of test frames "
+        "with a static target that the model calls slip. A horizon that leads by no more than "
+        "tau_f = 0 is not predicting.\n",
+    ]
+    rows, verdicts = [], []
+    for s in config.horizon_strategies:
+        for f in feats:
+            base = pooled_leads(res, f, 0, s)
+            for t in taus:
+                lead = pooled_leads(res, f, t, s)
+                if lead is None:
+                    continue
+                rows.append([f, s, tau_label(t), str(lead.n),
+                             f"{fmt(lead.median, 0)} [{fmt(lead.q1, 0)}, {fmt(lead.q3, 0)}]",
+                             f"{fmt(100 * lead.ahead, 0)}%", str(lead.missed),
+                             fmt(lead.approach, 0),
+                             f"{fmt(100 * false_alarm_rate(res, f, t, s), 1)}%"])  # fmt: skip
+                if t > 0 and base is not None:
+                    verdicts.append(lead_verdict(f, s, t, lead, base))
+    if not rows:
+        return [*text, "No lead times in this run (results of an earlier version).\n"]
+    text.append(_table(["feature", "strategy", "tau_f", "trials", "lead median [q1, q3]",
+                        "ahead", "missed", "approach", "false alarms"], rows))  # fmt: skip
+    return [*text, "\n".join(f"- {v}" for v in verdicts) + "\n"]
+
+
+def lead_verdict(feature: str, strategy: str, tau: int, lead: LeadSummary,
+                 base: LeadSummary) -> str:  # fmt: skip
+    """Predicting when the median lead exceeds the detector's (tau_f = 0) by a frame or more."""
+    if not (np.isfinite(lead.median) and np.isfinite(base.median)):
+        return f"{feature} {strategy} tau_f {tau}: no lead to compare (missed every onset)"
+    gain = lead.median - base.median
+    word = "predicts" if gain >= 1 else "does not predict"
+    return (
+        f"{feature} {strategy} tau_f {tau}: {word}: median lead {fmt(lead.median, 0)} frames "
+        f"against {fmt(base.median, 0)} at tau_f 0 ({gain:+.0f})"
+    )
+
+
 def section_forest(forest_table: str | None) -> list[str]:
     """The forest-size trade-off table, produced elsewhere (training tools), or a placeholder."""
     text = [
-        "## 5. Forest size trade-off\n",
+        "## 6. Forest size trade-off\n",
         "> paper: no forest-size study (the original code grew 200 unbounded trees); the "
         "size/accuracy/latency trade-off of the served forests is this project's.\n",
     ]
@@ -377,7 +444,7 @@ def section_forest(forest_table: str | None) -> list[str]:
 def section_balance(res: Results, config: EvaluateConfig) -> list[str]:
     """Slip fraction and accuracy beside F-score, per object (forest, single, tau 0)."""
     text = [
-        "## 6. Class balance: accuracy beside F-score (§3.5)\n",
+        "## 7. Class balance: accuracy beside F-score (§3.5)\n",
         "> paper: the data set is unbalanced (slip is a small part of each trial); an "
         "all-not-slip classifier scores > 90 % accuracy, hence the F-score.\n",
     ]
@@ -552,6 +619,7 @@ def write_report(
         *section_table1(res, config, out),
         *section_fig9(res, config, out),
         *section_fig10(res, config, out),
+        *section_lead(res, config),
         *section_forest(forest_table),
         *section_balance(res, config),
         *section_all(res),

@@ -35,11 +35,12 @@ from sklearn.exceptions import ConvergenceWarning
 from tqdm import tqdm
 
 from slipguard.config.files import ConfigError
-from slipguard.constants import OBJECTS
+from slipguard.constants import LABEL_NO_CONTACT, OBJECTS
 from slipguard.data.dataset import Trial
 from slipguard.errors import UserError
 from slipguard.pool import spawn_map
 from slipguard.predictor.classifiers import make_classifier
+from slipguard.predictor.evaluation.lead import NEVER, approach_start, lead_frames, summarize
 from slipguard.predictor.evaluation.plan import (
     FORMAT,
     META,
@@ -64,6 +65,7 @@ from slipguard.predictor.training.frames import (
 )
 from slipguard.predictor.training.frames import trial_features as _trial_features
 from slipguard.tactile.features import Feature
+from slipguard.tactile.labels import relabel, slip_onset, trial_labels
 
 # --- metrics (§3.5) -------------------------------------------------------------------------
 
@@ -86,6 +88,7 @@ class FeatureCache:
         self._rows: dict[str, list[np.ndarray]] = {}
         self._frames: OrderedDict[tuple[str, int], FrameSet] = OrderedDict()
         self.computed: dict[str, int] = {}
+        self._truth: list[np.ndarray] | None = None
 
     def rows(self, label: str) -> list[np.ndarray]:
         """Per-trial feature rows (float32) of the feature `label`."""
@@ -94,6 +97,16 @@ class FeatureCache:
             rows = _trial_features(self.trials, self.catalogue[label])
             self._rows[label] = [r.astype(np.float32) for r in rows]
         return self._rows[label]
+
+    def truth(self) -> list[np.ndarray]:
+        """Per-trial sliding labels (the skin's true sliding; the stored labels for trials
+        without a sliding speed): what lead times are measured against."""
+        if self._truth is None:
+            self._truth = [
+                trial_labels(t, "sliding") if np.isfinite(t.slip_speed).any() else t.label
+                for t in self.trials
+            ]
+        return self._truth
 
     def frames(self, label: str, tau: int) -> FrameSet:
         """Frames with a target at horizon `tau` (labels shifted by tau, no-contact dropped)."""
@@ -166,9 +179,11 @@ def run_fit(
         scores = slip_scores(**counts)
         if model is None:
             scores.update(precision=math.nan, recall=math.nan, f1=math.nan, accuracy=math.nan)
+        lead = _leads(cache, spec.feature, model, obj) if model is not None else {}
         rows.append(
             {
                 **asdict(spec),
+                **lead,
                 "object": obj,
                 "fit_object": spec.object,
                 "tau_ms": tau_ms(spec.tau),
@@ -190,6 +205,24 @@ def run_fit(
         note,
         model if keep_model else None,
     )
+
+
+def _leads(cache: FeatureCache, feature: str, model: Any, obj: str) -> dict[str, Any]:
+    """Lead-time summary of `model` over the object's test trials that have a slip onset."""
+    leads, approaches = [], []
+    for t, rows, truth in zip(cache.trials, cache.rows(feature), cache.truth(), strict=True):
+        if t.meta["object"] != obj or t.meta["split"] != "test":
+            continue
+        onset = slip_onset(truth)
+        if onset is None:
+            continue
+        said = (model.predict(rows) == 1) & (truth != LABEL_NO_CONTACT)
+        leads.append(lead_frames(said, truth, onset))
+        approaches.append(onset - approach_start(truth, onset))
+    return summarize(leads, approaches).as_dict() | {
+        "leads": [NEVER if x is None else x for x in leads],
+        "approaches": approaches,
+    }
 
 
 # --- the runner -----------------------------------------------------------------------------
@@ -303,15 +336,23 @@ def _write_json(path: Path, data: Any) -> None:
 def write_csv(path: Path, records: Sequence[dict[str, Any]]) -> None:
     """One CSV row per fit and tested object (the rows of the records, plus fit seconds)."""
     rows = [
-        {**row, "key": r["key"], "fit_seconds": r["seconds"]} for r in records for row in r["rows"]
+        {**_flat(row), "key": r["key"], "fit_seconds": r["seconds"]}
+        for r in records
+        for row in r["rows"]
     ]
     if not rows:
         path.write_text("")
         return
+    fields = list(dict.fromkeys(k for row in rows for k in row))
     with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
+
+
+def _flat(row: dict[str, Any]) -> dict[str, Any]:
+    """A result row for CSV: lists (per-trial leads) as space-separated values."""
+    return {k: " ".join(map(str, v)) if isinstance(v, list) else v for k, v in row.items()}
 
 
 @dataclass
@@ -343,7 +384,7 @@ def evaluate(
     check_trainable(trials)  # before anything is written
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    trials = select_trials(trials, config)
+    trials = relabel(select_trials(trials, config), config.labels)
     objects = dataset_objects(trials)
     fingerprint = dataset_fingerprint(trials)
     meta = _read_meta(out) or {"format": FORMAT, "fingerprint": fingerprint, "runs": []}

@@ -67,6 +67,7 @@ from slipguard.predictor.training.frames import (
     trial_features,
 )
 from slipguard.tactile.features import Feature
+from slipguard.tactile.labels import relabel, stored_scheme
 
 LABEL_AGREEMENT_MIN = 0.9999  # parity: share of frames whose ONNX and sklearn labels agree
 PROB_TOL = 1e-5  # parity: max |p_onnx - p_sklearn|
@@ -251,11 +252,13 @@ def _ordered(objects: Iterable[str]) -> list[str]:
 class TrainingData:
     """A dataset's trials with feature rows cached per feature card (reused across horizons)."""
 
-    def __init__(self, root: Path, trials: list[Trial] | None = None) -> None:
+    def __init__(self, root: Path, trials: list[Trial] | None = None, labels: str = "") -> None:
+        """`labels`: the scheme to train on ("" = the labels the dataset was collected with)."""
         self.root = Path(root)
         manifest = read_manifest(self.root)
-        self.trials = load_dataset(self.root) if trials is None else trials
-        check_trainable(self.trials)
+        trials = load_dataset(self.root) if trials is None else trials
+        check_trainable(trials)
+        self.trials = relabel(trials, labels)
         self.objects = _ordered(t.meta["object"] for t in self.trials)
         manifest_sha = hashlib.sha256((self.root / MANIFEST).read_bytes()).hexdigest()
         self.card = DatasetCard(
@@ -263,6 +266,7 @@ class TrainingData:
             manifest_sha256=manifest_sha,
             seed=manifest.get("seed"),
             n_trials=len(self.trials),
+            labels=labels or stored_scheme(self.trials),
         )
         self._rows: dict[str, list[np.ndarray]] = {}
 

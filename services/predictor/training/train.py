@@ -90,6 +90,7 @@ class TrainConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
     seed: int = 0
     n_jobs: Annotated[int, Meta(ge=1)] = 2
+    labels: Literal["", "sliding", "tangential", "paper"] = ""  # "" = as the dataset holds them
     models: list[ModelSpec] = msgspec.field(default_factory=_default_models)
 
 
@@ -171,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--quick and --config exclude each other")
     config = QUICK_TRAIN if args.quick else load_config(TrainConfig, args.config)
     start = time.perf_counter()
-    data = TrainingData(args.dataset)
+    data = TrainingData(args.dataset, labels=config.labels)
     if note := rectified_warning(data.trials):
         print(f"slipguard train: {note}", file=sys.stderr)
     jobs = plan_jobs(config, data.objects)

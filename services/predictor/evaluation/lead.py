@@ -1,0 +1,66 @@
+"""Lead time: how many frames before the true onset of sliding a model first says "slip".
+
+The measure that tells prediction from detection (issue 13). On a trial with a slip onset
+(`slip_onset`, the skin's true sliding in simulation), the model's answers are read over the
+*approach*: the contact frames labelled static right before the onset. The lead is the onset
+minus the first frame from the approach on that the model says slip: positive = ahead of the
+slip, 0 = at its first frame, negative = late. A model that never says slip has no lead (a miss).
+A "slip" said earlier in the approach than the model's horizon is a false alarm at that horizon;
+those are the false positives of the frame scores, counted there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from slipguard.constants import LABEL_STATIC
+
+NEVER = -999  # a stored lead of a trial the model never said slip on (JSON has no None in ints)
+
+
+def approach_start(label: np.ndarray, onset: int) -> int:
+    """First frame of the run of static frames that ends at `onset` (= onset if none)."""
+    static = np.asarray(label[:onset]) == LABEL_STATIC
+    broken = np.flatnonzero(~static)
+    return int(broken[-1] + 1) if len(broken) else 0
+
+
+def lead_frames(said: np.ndarray, label: np.ndarray, onset: int) -> int | None:
+    """Onset minus the first frame (from the approach on) said slip; None if never said."""
+    start = approach_start(label, onset)
+    hits = np.flatnonzero(np.asarray(said, bool)[start:])
+    return None if not len(hits) else int(onset - (start + hits[0]))
+
+
+@dataclass(frozen=True)
+class LeadSummary:
+    """Leads of many trials (frames): quartiles of the trials answered, and the misses."""
+
+    n: int  # trials with an onset
+    missed: int  # of them, never said slip
+    median: float
+    q1: float
+    q3: float
+    ahead: float  # fraction of the answered trials with lead > 0
+    approach: float  # median approach length (frames): the most a lead can be
+
+    def as_dict(self) -> dict[str, float]:
+        return {f"lead_{k}": v for k, v in self.__dict__.items()}
+
+
+def summarize(leads: Sequence[int | None], approaches: Sequence[int]) -> LeadSummary:
+    """Median and quartiles of the answered leads; NaN when no trial was answered."""
+    got = np.array([x for x in leads if x is not None], float)
+    q1, med, q3 = np.percentile(got, [25, 50, 75]) if len(got) else (np.nan,) * 3
+    return LeadSummary(
+        n=len(leads),
+        missed=len(leads) - len(got),
+        median=float(med),
+        q1=float(q1),
+        q3=float(q3),
+        ahead=float((got > 0).mean()) if len(got) else float("nan"),
+        approach=float(np.median(approaches)) if len(approaches) else float("nan"),
+    )

@@ -1,0 +1,35 @@
+"""The plane scenario's ground truth: the true onset of sliding after the object is pinned."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slipguard.arm.core import PlaneArmCore, PlaneScenario
+from slipguard.messages import VelocityCommand
+
+
+def _run(core: PlaneArmCore, velocity: list[float], frames: int, after: int) -> None:
+    core.start()
+    for seq in range(frames):
+        v = velocity if seq >= after else [0.0, 0.0, 0.0]
+        core.on_command(VelocityCommand(seq=seq, stamp_ns=seq, linear=v, mode="test"))
+
+
+def test_a_held_still_pin_never_slides_and_a_drag_along_the_wall_slides_soon():
+    scenario = PlaneScenario("box", seed=3)  # a flat face: a round object may roll instead
+    still = PlaneArmCore(scenario)
+    try:
+        _run(still, [0.0, 0.0, 0.0], scenario.rest_frames + 60, 0)
+        assert still.slide_onset is None and not still.dropped
+        assert len(still.sliding_speeds) == scenario.rest_frames + 61
+    finally:
+        still.close()
+    drag = PlaneArmCore(scenario)
+    start = scenario.rest_frames + 20
+    try:
+        _run(drag, [0.0, 0.08, 0.0], start + 40, start)  # 8 cm/s along the wall's face
+        onset = drag.slide_onset
+        assert onset is not None and start <= onset <= start + 15, onset
+        assert np.max(drag.sliding_speeds[onset : onset + 3]) > 5e-3
+    finally:
+        drag.close()
