@@ -81,6 +81,12 @@ TIP_CYLINDER_M = 0.012  # cylindrical part of the capsule; tip cap centre at x =
 HORIZONS_FRAMES = (0, 5, 10, 15, 20)  # tau_f; 0 is detection
 P_THRESH_COUNTS = 8.0  # contact threshold on tared Pdc (original code)
 DQ_THRESH_M = 5e-5  # end-effector displacement per frame above which a contact frame is slip
+# The arm never presses harder than this (N): about twice the heaviest object's hold force (the
+# watering can, m g / (2 mu) = 4.9 N), so every object can be held with margin and none is
+# crushed by a controller that keeps pressing. A force, not a Pdc count: tared Pdc saturates
+# (~450 counts at ~4 N) below the heavy objects' hold forces.
+PRESS_LIMIT_N = 10.0
+
 # Sliding labels: the skin slides over the object faster than the paper's per-frame threshold
 # read as a speed (5 mm/s). Measured on a quick collection, the simulated sliding speed is
 # bimodal: frames of the slip procedure slide at cm/s, static ones under 1 mm/s, and a 1 mm/s

@@ -34,7 +34,7 @@ def quick_registry(quick_dataset: Path) -> Path:
     """The demo's two models (QUICK_TRAIN, trained on `quick_dataset`), in their registry."""
     from slipguard.tools.demo import prepare
 
-    return prepare(quick_dataset.parent)  # finds the dataset there; trains once
+    return prepare(quick_dataset.parent, QUICK_COLLECT)  # finds the dataset there; trains once
 
 
 @pytest.fixture(scope="session")

@@ -11,9 +11,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from slipguard.arm.compliance import series
 from slipguard.arm.world import World
-from slipguard.constants import LABEL_SLIP, LABEL_STATIC, REST_FRAMES, SLIP_SPEED_THRESH_M_S
+from slipguard.constants import (
+    FRAME_DT,
+    LABEL_SLIP,
+    LABEL_STATIC,
+    PRESS_LIMIT_N,
+    REST_FRAMES,
+    SLIP_SPEED_THRESH_M_S,
+)
 from slipguard.messages import ArmState, ContactState, VelocityCommand
+from slipguard.skin_mechanics import tip_stiffness
 from slipguard.tactile.labels import frame_sliding_speed, slip_onset
 
 DROP_M = 0.02  # the object counts as dropped once it has fallen this far from its pinned spot
@@ -40,7 +49,10 @@ class ScenarioCore:
     world: World
     hold_frame: int  # the frame the object is first held (pinned or squeezed)
 
-    def __init__(self) -> None:
+    def __init__(self, max_press_force_n: float = PRESS_LIMIT_N) -> None:
+        if max_press_force_n <= 0:
+            raise ValueError(f"max_press_force_n must be > 0 N, got {max_press_force_n}")
+        self.max_press_force_n = max_press_force_n
         self.sliding_speeds: list[float] = []  # per frame stepped (m/s, the skin over objects)
 
     def close(self) -> None:
@@ -53,7 +65,20 @@ class ScenarioCore:
     def on_command(self, cmd: VelocityCommand) -> tuple[ArmState, ContactState]:
         """The next frame under `cmd` (its seq is the frame it answers)."""
         v, w = np.asarray(cmd.linear, float), np.asarray(cmd.angular, float)
-        return self._recorded(self._step(v, w))
+        return self._recorded(self._step(self.press_limited(v), w))
+
+    def press_limited(self, v: np.ndarray) -> np.ndarray:
+        """`v` with its pressing part cut to what one frame can add below the force limit:
+        (limit - F) / (k dt), k the tangent stiffness of the Hertz tip in series with the
+        touched object; nothing once F is at the limit."""
+        n = self.world.press_direction()
+        if n is None:
+            return v
+        force = self.world.normal_force()
+        k = series(1.5 * tip_stiffness(force), self.world.spec.stiffness_n_per_m)  # Hertz tangent
+        allowed = max(0.0, self.max_press_force_n - force) / (k * FRAME_DT)
+        pressing = float(v @ n)
+        return v if pressing <= allowed else v - (pressing - allowed) * n
 
     @property
     def slide_onset(self) -> int | None:
@@ -75,8 +100,8 @@ class ScenarioCore:
 class PlaneArmCore(ScenarioCore):
     """Steps the world one frame per command; pins the object after the rest frames."""
 
-    def __init__(self, scenario: PlaneScenario) -> None:
-        super().__init__()
+    def __init__(self, scenario: PlaneScenario, max_press_force_n: float = PRESS_LIMIT_N) -> None:
+        super().__init__(max_press_force_n)
         self.scenario = scenario
         self.hold_frame = scenario.rest_frames
         self.world = World(scenario.object, scene="plane", seed=scenario.seed)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from slipguard.arm.core import PlaneArmCore, PlaneScenario, ScenarioCore
 from slipguard.arm.objects import get_spec
+from slipguard.constants import PRESS_LIMIT_N
 from slipguard.messages import TrialResult, TrialSpec, VelocityCommand
 from slipguard.trials import SCENARIOS
 
@@ -20,8 +21,9 @@ def check_spec(spec: TrialSpec) -> TrialSpec:
     return spec
 
 
-def arm_core(spec: TrialSpec) -> ScenarioCore:
-    """The arm's scenario core for `spec` (pybullet world; close() it when done)."""
+def arm_core(spec: TrialSpec, max_press_force_n: float = PRESS_LIMIT_N) -> ScenarioCore:
+    """The arm's scenario core for `spec` (pybullet world; close() it when done); it never
+    presses harder than `max_press_force_n`."""
     check_spec(spec)
     if spec.scenario == "partner":
         from slipguard.arm.partner import PartnerArmCore, PartnerScenario
@@ -29,8 +31,9 @@ def arm_core(spec: TrialSpec) -> ScenarioCore:
         scenario = PartnerScenario(
             object=spec.object, seed=spec.seed, squeeze_factor=spec.pin_factor
         )
-        return PartnerArmCore(scenario)
-    return PlaneArmCore(PlaneScenario(spec.object, pin_factor=spec.pin_factor, seed=spec.seed))
+        return PartnerArmCore(scenario, max_press_force_n)
+    plane = PlaneScenario(spec.object, pin_factor=spec.pin_factor, seed=spec.seed)
+    return PlaneArmCore(plane, max_press_force_n)
 
 
 def trial_result(spec: TrialSpec, arm: ScenarioCore, frames: int, end: str) -> TrialResult:

@@ -43,7 +43,7 @@ from slipguard.arm.core import DROP_M, ScenarioCore
 from slipguard.arm.objects import ObjectSpec, get_spec
 from slipguard.arm.pa10 import TIP_LINK
 from slipguard.arm.world import PIN_PASSES, SETTLE_STEPS, World
-from slipguard.constants import FRAME_DT, NOVEL_OBJECT, REST_FRAMES, SUBSTEPS
+from slipguard.constants import FRAME_DT, NOVEL_OBJECT, PRESS_LIMIT_N, REST_FRAMES, SUBSTEPS
 from slipguard.errors import UserError
 from slipguard.messages import ArmState, ContactState
 from slipguard.skin_mechanics import tip_stiffness
@@ -300,8 +300,8 @@ class PartnerArmCore(ScenarioCore):
     """Steps the world one frame per command (PlaneArmCore's interface); the partner squeezes
     the object after the rest frames and then moves it about (§3.7)."""
 
-    def __init__(self, scenario: PartnerScenario) -> None:
-        super().__init__()
+    def __init__(self, scenario: PartnerScenario, max_press_force_n: float = PRESS_LIMIT_N) -> None:
+        super().__init__(max_press_force_n)
         self.scenario = scenario
         self.hold_frame = scenario.rest_frames  # the squeeze
         self.world = World(scenario.object, scene="plane", seed=scenario.seed, wall=False)

@@ -74,7 +74,8 @@ class ArmService:
         spec = decode(TrialSpec, req.payload)
         if self.core is not None:
             self.finish("aborted: a new trial started")
-        self.core, self.spec, self.latest = arm_core(spec), spec, None
+        core = arm_core(spec, self.config.arm.max_press_force_n)
+        self.core, self.spec, self.latest = core, spec, None
         self.latency_ns = []
         self.shell.state.update(trial=str(spec.trial), object=spec.object, model=spec.model)
         log.info("trial %d: %s %s, model %s", spec.trial, spec.scenario, spec.object, spec.model)

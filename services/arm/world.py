@@ -299,6 +299,14 @@ class World:
         """Total normal force (N) on the fingertip after the last physics step."""
         return float(sum(c.normal_force for c in self._touched))
 
+    def press_direction(self) -> np.ndarray | None:
+        """Unit vector (world) in which moving the tip presses harder into what it touches:
+        the force-weighted contact normals reversed; None when untouched or pinched."""
+        contact = reduce_patches(self._touched)
+        if contact is None or contact.normal is None:
+            return None
+        return -np.asarray(contact.normal)
+
     # --- extra bodies (the partner scenario, §3.7) ---------------------------------------
     def add_surface(self, body: int, spec: ObjectSpec, moving: bool = True) -> None:
         """Make a body the caller created in this world touchable by the skin: its friction

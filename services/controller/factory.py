@@ -10,7 +10,7 @@ from slipguard.messages import TrialSpec
 
 def controller_core(spec: TrialSpec, **limits: float) -> Stabilizer:
     """The eq. (11) stabilizer following `spec.model`; `limits` are other StabilizerConfig
-    fields (max_pdc, max_speed, stale_ms)."""
+    fields (max_speed, stale_ms); the pressing limit is the arm's (max_press_force_n)."""
     config = StabilizerConfig(
         model=spec.model,
         delta=spec.delta,

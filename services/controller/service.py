@@ -103,9 +103,7 @@ class ControllerService:
             raise ValueError("a trial query needs a TrialSpec payload")
         spec = decode(TrialSpec, req.payload)
         c = self.config
-        self.ctl = controller_core(
-            spec, max_pdc=c.max_pdc, max_speed=c.max_speed, stale_ms=self.stale_ms
-        )
+        self.ctl = controller_core(spec, max_speed=c.max_speed, stale_ms=self.stale_ms)
         self.ctl.on_predictor_alive(self.predictor_alive)
         self.spec, self.join, self.last_prediction_ns = spec, Join(), 0
         self.trace = Trace()
@@ -318,13 +316,12 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         help="run the eq. (11) grip stabilizer as a service, with its watchdog",
         description=__doc__.split("\n\n", 1)[1],
     )
-    p.add_argument("--max-pdc", type=float, help="tared Pdc it never presses beyond")
     p.add_argument("--stale-ms", type=float, help="real time: no prediction this long -> safe")
     p.set_defaults(run=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    flags = {"max_pdc": args.max_pdc, "stale_ms": args.stale_ms}
+    flags = {"stale_ms": args.stale_ms}
     return run_service(args, stack_config(args, "controller", **flags), ControllerService)
 
 

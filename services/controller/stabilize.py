@@ -47,7 +47,6 @@ class StabilizerConfig:
     ramp: float = 0.0  # m/s per s: delta(t) = delta + ramp * time since slip began (§4.6)
     delta_max: float = 0.06  # m/s, cap of the ramped delta
     contact_pdc: float = P_THRESH_COUNTS  # tared Pdc that counts as contact (activation)
-    max_pdc: float = 400.0  # tared Pdc above which it never presses further (no crushing)
     max_speed: float = 0.1  # m/s, any command is clipped to this
     no_slip_end_s: float = NO_SLIP_END_S
     trial_max_s: float = TRIAL_MAX_S
@@ -198,7 +197,7 @@ class Stabilizer:
         if quiet_s >= c.no_slip_end_s or active_s >= c.trial_max_s:
             self.mode = "done"
             return np.zeros(3)
-        if not slip or self._normal is None or self._pdc() >= c.max_pdc:
+        if not slip or self._normal is None:
             return np.zeros(3)
         slip_s = (seq - self._slip_since) * FRAME_DT
         delta = min(c.delta + c.ramp * slip_s, c.delta_max)
@@ -208,8 +207,6 @@ class Stabilizer:
         speed = np.linalg.norm(v)
         if speed > self.config.max_speed:
             v = v * (self.config.max_speed / speed)
-        if self._normal is not None and self._pdc() >= self.config.max_pdc:
-            v = v - max(0.0, float(v @ self._normal)) * self._normal  # never press harder
         return Cmd(seq=pred.seq, stamp_ns=pred.stamp_ns, linear=[float(a) for a in v],
                    mode=self.mode)  # fmt: skip
 

@@ -158,7 +158,7 @@ def run_campaign(args: argparse.Namespace) -> int:
         from slipguard.experiments.collect import collect
 
         config = QUICK_COLLECT if args.quick else CollectConfig()
-        if isinstance(c, PlaneCampaign):  # pressures that pin the objects (see PlaneCampaign)
+        if hasattr(c, "target_pdc"):  # the loads the stabilization meets (config.files)
             config = msgspec.structs.replace(config, target_pdc=list(c.target_pdc))
         collect(dataset, seed=c.seed, config=config)
     start = time.perf_counter()

@@ -52,9 +52,18 @@ class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
             raise ValueError(f"unknown procedure(s) {bad}; known: slip, static")
 
 
+# Tared Pdc targets of the stabilization campaigns' and the demo's training collections: the
+# paper's 20-80 counts (0.1-0.5 N) lie below the loads the stabilization meets (pinned at 3x the
+# hold force: 105 counts for the marker to the ceiling, ~450, for the box and the watering can;
+# the partner's squeeze of the cup ~270), so these add the loads up to the Pdc ceiling (450).
+STABILIZATION_TARGET_PDC = (*TARGET_PDC, 150.0, 250.0, 350.0, 430.0)
+
 QUICK_COLLECT = CollectConfig(
     objects=["ball", "box", "tape"], target_pdc=[50.0], repetitions=2
 )  # a small variant for tests and the README demo
+DEMO_COLLECT = CollectConfig(
+    objects=["ball", "box", "tape"], target_pdc=list(STABILIZATION_TARGET_PDC), repetitions=2
+)  # `slipguard demo`: the quick objects at the loads the campaigns train on (84 trials)
 REALISM_COLLECT = CollectConfig(
     objects=["ball", "box", "tape"], target_pdc=[35.0, 150.0], repetitions=2
 )  # `slipguard realism`: at the loads of the real sources (slide CSVs ~34, Penn ~150 counts)

@@ -6,8 +6,8 @@ it changes, and a service's command-line flags win over its section. Example:
     clock = "realtime"          # or "lockstep" (default): the arm steps once the command is in
     [predictor]
     registry = "runs/models"
-    [controller]
-    max_pdc = 300.0
+    [arm]
+    max_press_force_n = 5.0
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import msgspec
 from msgspec import Meta
 
 from slipguard.config.files import load_config
-from slipguard.constants import REST_FRAMES
+from slipguard.constants import PRESS_LIMIT_N, REST_FRAMES
 
 CLOCKS = ("lockstep", "realtime")
 DEFAULT_FINGER = "index"
@@ -73,7 +73,6 @@ class PredictorConfig(_Section, frozen=True, kw_only=True):
 class ControllerConfig(_Section, frozen=True, kw_only=True):
     """The controller service: limits and watchdog of the eq. (11) stabilizer."""
 
-    max_pdc: Annotated[float, Meta(gt=0.0)] = 400.0  # tared Pdc it never presses beyond
     max_speed: Annotated[float, Meta(gt=0.0)] = 0.1  # m/s
     stale_ms: Annotated[float, Meta(gt=0.0)] = 30.0  # real time: no prediction this long -> safe
     lockstep_stale_ms: Annotated[float, Meta(gt=0.0)] = 2000.0  # lockstep: physics waits
@@ -84,6 +83,9 @@ class ControllerConfig(_Section, frozen=True, kw_only=True):
 class ArmConfig(_Section, frozen=True, kw_only=True):
     """The arm service: the pybullet stand-in."""
 
+    # N: the arm drops the pressing part of any command at this normal force (the arm's own
+    # safety limit, whatever the controller sends); default: twice the heaviest hold force
+    max_press_force_n: Annotated[float, Meta(gt=0.0)] = PRESS_LIMIT_N
     command_timeout_s: Annotated[float, Meta(gt=0.0)] = 5.0  # lockstep: abort the trial after
     hold_frames: Annotated[int, Meta(ge=1)] = 5  # real time: reuse a late command this long
 

@@ -14,18 +14,18 @@ import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import msgspec
 import numpy as np
 from msgspec import Meta
 
+from slipguard.config.files import STABILIZATION_TARGET_PDC
 from slipguard.constants import (
     HORIZONS_FRAMES,
     NO_SLIP_END_S,
     NOVEL_OBJECT,
     OBJECTS,
-    TARGET_PDC,
     TRIAL_MAX_S,
     X_ELECTRODES,
     X_PDC,
@@ -41,9 +41,14 @@ if TYPE_CHECKING:
     from slipguard.predictor.training.train import TrainConfig
     from slipguard.stack.driver import StackDriver
 
-CAMPAIGN_TARGET_PDC = (*TARGET_PDC, 150.0, 250.0, 350.0, 430.0)
 PARTNER_RAMP = 0.05  # m/s^2: delta(t) = 0.02 m/s + 0.05 m/s^2 x time in slip (§4.6, capped)
 PARTNER_SESSION_S = TRIAL_MAX_S  # a partner session: the §3.6 trial length, without its 2 s rule
+
+
+def _stabilization_targets() -> Any:
+    """The training collection's tared Pdc targets: the paper's and the loads the
+    stabilization meets (config.files.STABILIZATION_TARGET_PDC)."""
+    return msgspec.field(default_factory=lambda: list(STABILIZATION_TARGET_PDC))
 
 
 class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
@@ -61,12 +66,7 @@ class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_
     n_estimators: Annotated[int, Meta(ge=1)] = 50  # trees of the campaign's forests
     no_slip_end_s: Annotated[float, Meta(gt=0.0)] = NO_SLIP_END_S  # §3.6 ending rules
     trial_max_s: Annotated[float, Meta(gt=0.0)] = TRIAL_MAX_S
-    # The training collection's tared Pdc targets: the paper's 20-80 counts (0.1-0.5 N) never
-    # reach the forces that pin these objects (0.6-15 N), so the campaign's models also see
-    # pressures up to the saturation (see the issue note for the measurements).
-    target_pdc: list[Annotated[float, Meta(gt=0.0)]] = msgspec.field(
-        default_factory=lambda: list(CAMPAIGN_TARGET_PDC)
-    )
+    target_pdc: list[Annotated[float, Meta(gt=0.0)]] = _stabilization_targets()
 
     def __post_init__(self) -> None:
         if bad := [f for f in self.features if f not in FEATURES]:
@@ -102,6 +102,7 @@ class PartnerCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, k
     # with §3.6's 2 s a quiet controller ended the session while the partner still moved.
     no_slip_end_s: Annotated[float, Meta(gt=0.0)] = PARTNER_SESSION_S
     trial_max_s: Annotated[float, Meta(gt=0.0)] = PARTNER_SESSION_S
+    target_pdc: list[Annotated[float, Meta(gt=0.0)]] = _stabilization_targets()
 
     def __post_init__(self) -> None:
         if bad := [f for f in self.features if f not in FEATURES]:

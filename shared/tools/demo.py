@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from slipguard.bus.keys import Keys, prefix_for
+from slipguard.config.files import CollectConfig
 from slipguard.experiments.campaigns import trace_arrays
 from slipguard.experiments.stats import ExitTiming, exit_timing
 from slipguard.markdown import md_table
@@ -32,9 +33,10 @@ DETECTOR = "delta-forest-t00-S2"
 DEMO_OBJECTS = ("box", "tape", "ball")  # the objects of `collect --quick`
 
 
-def prepare(out: Path) -> Path:
-    """The demo's model registry, made from a quick dataset the first time."""
-    from slipguard.config.files import QUICK_COLLECT
+def prepare(out: Path, collection: CollectConfig | None = None) -> Path:
+    """The demo's model registry, made the first time from a dataset collected in `out` with
+    `collection` (default DEMO_COLLECT: the quick objects at the campaigns' loads)."""
+    from slipguard.config.files import DEMO_COLLECT
     from slipguard.experiments.collect import collect
     from slipguard.predictor.models import Registry
     from slipguard.predictor.training.export import TrainingData
@@ -43,8 +45,8 @@ def prepare(out: Path) -> Path:
     registry = out / "models"
     if {PREDICTOR, DETECTOR} <= set(Registry(registry).names()):
         return registry
-    print(f"demo: collecting a quick dataset and training two models in {out} (once)")
-    collect(out / "dataset", seed=0, config=QUICK_COLLECT)
+    print(f"demo: collecting a small dataset and training two models in {out} (once)")
+    collect(out / "dataset", seed=0, config=collection or DEMO_COLLECT)
     data = TrainingData(out / "dataset")
     train_to_registry(plan_jobs(QUICK_TRAIN, data.objects), data, Registry(registry), 0, 2)
     return registry
@@ -73,7 +75,7 @@ def success_table(results: list[TrialResult], timings: list[ExitTiming]) -> str:
 
 def _median(values: list[int | None]) -> str:
     got = [v for v in values if v is not None]
-    return f"{np.median(got):+.0f} (n={len(got)})" if got else "-"
+    return f"{round(float(np.median(got))):+d} (n={len(got)})" if got else "-"
 
 
 def run_demo(args: argparse.Namespace) -> int:

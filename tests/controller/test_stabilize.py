@@ -97,11 +97,18 @@ def test_trial_ends_after_two_quiet_seconds_or_ten_in_all():
     assert [c.mode for c in cmds].index("done") == 1000
 
 
-def test_never_presses_past_the_pressure_limit():
-    ctl = make(max_pdc=100.0)
-    cmds = run(ctl, [True, True], pdc=150.0)
-    n = contact_normal(frame(0).vector()[:19], BASE[:19])
-    assert all(np.dot(c.linear, n) <= 1e-12 for c in cmds)
+def test_never_presses_on_a_frame_out_of_contact():
+    ctl = make()
+    run(ctl, [True, True])  # stabilizing
+    ctl.on_frame(frame(2))
+    off = SlipPrediction(
+        seq=2, stamp_ns=0, model="m", horizon_frames=10, probability=0.0, slip=True, contact=False
+    )  # fmt: skip  (a predictor that says both)
+    assert ctl.on_prediction(off, now_ns=20_000_000).linear == [0.0, 0.0, 0.0]
+    ctl.on_frame(frame(3, pdc=2.0))  # its own Pdc test: under the contact threshold
+    assert ctl.on_prediction(pred(3, True), now_ns=30_000_000).linear == [0.0, 0.0, 0.0]
+    ctl.on_frame(frame(4))
+    assert np.linalg.norm(ctl.on_prediction(pred(4, True), now_ns=40_000_000).linear) > 0
 
 
 def test_watchdog_safe_mode_on_stale_predictions_and_lost_predictor():

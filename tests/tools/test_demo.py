@@ -19,6 +19,12 @@ def test_demo_runs_trials_through_the_stack_and_prints_the_table(tmp_path):
         ("delta-forest-t00-S2", "box"), ("delta-forest-t00-S2", "all"),
     }  # fmt: skip
     assert all(n == "1" for *_, n in rows)
+    assert "| exit to slip said (frames) | lead on sliding (frames) |" in done.stdout
+    timing = re.findall(
+        r"^\|[^|]*\| box \|[^|]*\|[^|]*\| ([^|]*) \| ([^|]*) \|$", done.stdout, re.M
+    )
+    assert len(timing) == 2 and all(re.fullmatch(r"[+-]\d+ \(n=1\)|-", c.strip())
+                                    for row in timing for c in row)  # fmt: skip
     assert "2 trials ({'done': 2})" in done.stdout  # both ended by the controller's §3.6 rules
     log = (out / "stack.log").read_text()
     for service in ("sensor", "predictor", "controller", "arm"):
