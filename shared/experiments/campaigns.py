@@ -281,6 +281,7 @@ def result_row(planned: PlannedTrial, result: TrialResult, arrays: dict) -> dict
         "tau": planned.tau, "repetition": planned.repetition, "model": s.model, "seed": s.seed,
         "ramp": s.ramp, "dropped": result.dropped, "end": result.end, "frames": result.frames,
         "pinned_force": result.pinned_force, "slide_onset": result.slide_onset,
+        "exit_velocity": list(s.exit_velocity),
     }  # fmt: skip
 
 

@@ -96,6 +96,87 @@ def partner_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
     return out
 
 
+def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
+    """Per trial: feature, tau, object, held, exit timing (`stats.exit_timing`), the followed
+    model's slip bursts after its first slip said, and whether the exit pushed toward the
+    plane (its component away from the wall < 0)."""
+    from slipguard.experiments import stats as st
+    from slipguard.trials import WALL_EXIT
+
+    out = []
+    for r in rows:
+        trace = store.trace(r["trial"])
+        timing = st.exit_timing(trace["mode"].astype(str), r.get("slide_onset", -1))
+        exit_v = r.get("exit_velocity")
+        out.append({
+            "feature": r["feature"], "tau": r["tau"], "object": r["object"],
+            "held": not r["dropped"], "response": timing.response, "lead": timing.lead,
+            "slid": r.get("slide_onset", -1) >= 0,
+            "bursts": st.slip_bursts(trace["slip"].astype(bool)),
+            "toward": None if exit_v is None else float(np.dot(exit_v, WALL_EXIT)) < 0,
+        })  # fmt: skip
+    return out
+
+
+def _quartiles(values: list) -> str:
+    got = [v for v in values if v is not None]
+    if not got:
+        return "-"
+    q1, med, q3 = np.percentile(got, [25, 50, 75])
+    return f"{med:+.0f} [{q1:+.0f}, {q3:+.0f}]"
+
+
+def timing_md(cells: list[dict]) -> str:
+    """Closed-loop timing per (feature, tau_f): frames from the exit to the first slip said,
+    the lead of that response on the skin's first sliding, and the held share."""
+    keys = sorted({(c["feature"], c["tau"]) for c in cells})
+    body = []
+    for f, t in keys:
+        cs = [c for c in cells if (c["feature"], c["tau"]) == (f, t)]
+        said = [c for c in cs if c["response"] is not None]
+        body.append([f, t, len(cs), len(said), _quartiles([c["response"] for c in cs]),
+                     _quartiles([c["lead"] for c in cs]), sum(c["slid"] for c in cs),
+                     f"{sum(c['held'] for c in cs)}/{len(cs)}"])  # fmt: skip
+    return md_table(["feature", "tau_f", "trials", "slip said in the exit",
+                     "exit to slip said (frames, median [q1, q3])",
+                     "lead on sliding (frames; + before the skin slid)", "skin slid", "held"],
+                    body)  # fmt: skip
+
+
+CHECK_DELAY_OBJECTS = ("box", "cup", "watering_can")
+
+
+def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, str]]:
+    """The falsifiable checks of issue 13 on the plane campaign (checks, not targets)."""
+    out = []
+    for obj in CHECK_DELAY_OBJECTS:
+        d = [c["response"] for c in cells
+             if c["object"] == obj and c["tau"] == 0 and c["response"] is not None]  # fmt: skip
+        med = float(np.median(d)) if d else math.nan
+        out.append((f"detectors' (tau_f 0) median delay after the exit >= 2 frames: {obj}",
+                    f"{med:g} frames (n = {len(d)})" if d else "no response",
+                    verdict(None if not d else med >= 2)))  # fmt: skip
+    capped = sum(r["frames"] >= FRAME_HZ * TRIAL_MAX_S for r in rows)
+    out.append(("fewer than 10% of plane trials last the full 10 s",
+                f"{capped}/{len(rows)} ({100 * capped / len(rows):.0f}%)",
+                verdict(capped < 0.1 * len(rows))))  # fmt: skip
+    spectral = [b for c in cells if c["feature"] == "spectral" for b in c["bursts"]]
+    if spectral:
+        p90 = float(np.percentile(spectral, 90))
+        out.append(("after its first detection the spectral classifier says slip in bursts "
+                    "of at most ~2 frames (Fig. 8)",
+                    f"burst length median {np.median(spectral):g}, 90th percentile {p90:g} "
+                    f"frames ({len(spectral)} bursts)", verdict(p90 <= 3)))  # fmt: skip
+    toward = [c for c in cells if c["toward"]]
+    if toward:
+        out.append(("(what a sample toward the plane does) an exit whose normal component "
+                    "points into the wall presses the object instead of releasing it",
+                    f"{len(toward)}/{len(cells)} trials; held {sum(c['held'] for c in toward)}"
+                    f", slip said in {sum(c['response'] is not None for c in toward)}",
+                    "measured"))  # fmt: skip
+    return out
+
+
 def exit_delays(store: ResultStore, rows: list[dict]) -> dict[tuple[str, int], list[int]]:
     """Per (feature, tau_f): frames from the exit's start to the first slip said (the
     controller's first stabilize frame), over the trials that reached it."""
@@ -220,6 +301,13 @@ def write_report(
         if name == "plane":
             delays = exit_delays(store, rows)
             parts.append(plane_why(rows, delays))
+            cells = closed_loop(store, rows)
+            parts += [
+                "### plane: closed-loop timing and lead on sliding",
+                timing_md(cells),
+                "### plane: falsifiable checks",
+                findings_md(plane_checks(rows, cells)),
+            ]
             if window is not None and (window / "results.jsonl").exists():
                 parts.append(window_why(window, rows, median_delay(delays)))
     out.write_text("\n\n".join(parts) + "\n")

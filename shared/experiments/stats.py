@@ -325,6 +325,13 @@ def exit_timing(modes: Sequence[str], slide_onset: int) -> ExitTiming:
     return ExitTiming(response, lead)
 
 
+def slip_bursts(slip: np.ndarray) -> list[int]:
+    """Lengths (frames) of the runs of slip said, the first detection's run first."""
+    said = np.concatenate([[False], np.asarray(slip, bool), [False]])
+    edges = np.flatnonzero(np.diff(said.astype(np.int8)))
+    return (edges[1::2] - edges[::2]).tolist()
+
+
 def first_engaged(trace: Mapping[str, Any]) -> int | None:
     """The first frame in contact with the controller engaged (mode exit/stabilize), or None."""
     _frames(trace, "mode")

@@ -43,6 +43,7 @@ SECTIONS = (
     "## 3. Slip detection: feature comparison (Fig. 9",
     "## 4. Slip prediction: horizons (Fig. 10",
     "## 5. Lead time",
+    "## 5b. Labels side by side",
     "## 6. Forest size trade-off",
     "## 7. Class balance",
     "## Appendix",
@@ -336,5 +337,24 @@ def test_lead_times_are_measured_on_every_slip_test_trial_of_each_forest_fit(qui
         said = [(x, a) for x, a in zip(row["leads"], row["approaches"], strict=True) if x != -999]
         assert all(x <= a for x, a in said)  # never ahead by more than the approach
     text = run.report.read_text()
-    lead = text[text.index("## 5. Lead time") : text.index("## 6.")]
+    lead = text[text.index("## 5. Lead time") : text.index("## 5b.")]
     assert lead.count("| S3 |") == 4 and "tau_f 10:" in lead  # 2 features x 2 horizons
+
+
+def test_the_papers_labels_are_fitted_beside_the_evaluations_own(quick_run):
+    out, run = quick_run
+    rows = [row for r in read_records(out).values() for row in r["rows"]]
+    own = {
+        (r["feature"], r["tau"], r["object"]): r
+        for r in rows
+        if r.get("labels", "") == "" and r["strategy"] == "S3" and r["classifier"] == "forest"
+    }
+    paper = {(r["feature"], r["tau"], r["object"]): r for r in rows if r.get("labels") == "paper"}
+    assert paper and set(paper) <= set(own)
+    # pressing and lifting are slip under the paper's label: more slip frames to train on
+    assert sum(r["train_slip_fraction"] for r in paper.values()) > sum(
+        own[k]["train_slip_fraction"] for k in paper
+    )
+    text = run.report.read_text()
+    side = text[text.index("## 5b. Labels side by side") : text.index("## 6.")]
+    assert "F (paper)" in side and "lead (paper)" in side and side.count("| S3 |") == 4

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -84,6 +84,8 @@ class EvaluateConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
     objects: list[str] = msgspec.field(default_factory=list)
     labels: Literal["", "sliding", "tangential", "paper"] = ""  # "" = as the dataset holds them
+    # Fig. 10's fits repeated under these label schemes, side by side in the report
+    compare_labels: list[Literal["sliding", "tangential", "paper"]] = _listed("paper")
     strategies: list[str] = _listed(*STRATEGIES)
     horizons: list[Annotated[int, Meta(ge=0)]] = msgspec.field(
         default_factory=lambda: list(HORIZONS)
@@ -153,6 +155,7 @@ class FitSpec:
     tau: int
     strategy: str
     object: str | None
+    labels: str = ""  # "" = the evaluation's labels; else a scheme of compare_labels
 
     def tested(self, objects: Sequence[str]) -> list[str]:
         """Objects this model is scored on."""
@@ -210,6 +213,11 @@ def plan_fits(config: EvaluateConfig, objects: Sequence[str]) -> list[FitSpec]:
     for tau in config.horizons:
         for f in expand(config.horizon_features, config):
             specs += _per_object(f, "forest", tau, config.horizon_strategies, objects)
+    for scheme in [s for s in config.compare_labels if s != config.labels]:
+        for tau in config.horizons:
+            for f in expand(config.horizon_features, config):
+                alike = _per_object(f, "forest", tau, config.horizon_strategies, objects)
+                specs += [replace(s, labels=scheme) for s in alike]
     return list(dict.fromkeys(specs))  # order kept: grouped by feature, then horizon
 
 
@@ -224,8 +232,11 @@ def classifier_params(config: EvaluateConfig, classifier: str) -> dict[str, Any]
 
 def fit_key(spec: FitSpec, config: EvaluateConfig, catalogue: dict[str, Feature]) -> str:
     """Hash of everything a fit's result depends on (the dataset is checked separately)."""
+    spec_dict = asdict(spec)
+    if not spec.labels:
+        del spec_dict["labels"]  # fits of the evaluation's own labels keep their earlier keys
     blob = {
-        "spec": asdict(spec),
+        "spec": spec_dict,
         "feature": catalogue[spec.feature].card(),
         "params": classifier_params(config, spec.classifier),
         "seed": config.seed,

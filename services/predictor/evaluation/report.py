@@ -70,11 +70,14 @@ PAPER_TABLE1 = np.array(
 
 
 class Results:
-    """The rows of the fit records, indexed by (feature, classifier, tau, strategy, object)."""
+    """The rows of the fit records under one label scheme ("" = the evaluation's own), indexed
+    by (feature, classifier, tau, strategy, object)."""
 
-    def __init__(self, records: Sequence[dict[str, Any]], objects: Sequence[str]) -> None:
+    def __init__(
+        self, records: Sequence[dict[str, Any]], objects: Sequence[str], labels: str = ""
+    ) -> None:
         self.objects = list(objects)
-        self.rows = [row for r in records for row in r["rows"]]
+        self.rows = [row for r in records for row in r["rows"] if row.get("labels", "") == labels]
         self._index = {
             (r["feature"], r["classifier"], r["tau"], r["strategy"], r["object"]): r
             for r in self.rows
@@ -412,6 +415,38 @@ def section_lead(res: Results, config: EvaluateConfig) -> list[str]:
     return [*text, "\n".join(f"- {v}" for v in verdicts) + "\n"]
 
 
+def section_labels(
+    records: Sequence[dict[str, Any]], config: EvaluateConfig, meta: dict[str, Any]
+) -> list[str]:
+    """Fig. 10's fits under the evaluation's labels next to each compared scheme: F-score
+    (mean over objects) and median lead, per feature and tau_f."""
+    ours = meta.get("labels") or "as collected"
+    schemes = [s for s in config.compare_labels if s != config.labels]
+    text = [
+        "## 5b. Labels side by side\n",
+        f"The same fits trained and scored on this evaluation's labels ({ours}) and on "
+        f"{', '.join(schemes) or 'no other scheme'}. Slip frames in contact per scheme: "
+        + ", ".join(f"{k} {v}" for k, v in meta.get("label_counts", {}).items())
+        + ". The lead is measured against the skin's true sliding under every scheme.\n",
+    ]
+    if not schemes:
+        return text
+    objects = meta.get("objects", [])
+    by = {"": Results(records, objects)} | {s: Results(records, objects, s) for s in schemes}
+    header = ["feature", "strategy", "tau_f"]
+    header += [f"F ({ours if s == '' else s})" for s in by]
+    header += [f"lead ({ours if s == '' else s})" for s in by]
+    rows = []
+    for st in config.horizon_strategies:
+        for f in expand(config.horizon_features, config):
+            for t in sorted(config.horizons):
+                fs = [fmt_ms(res.per_object(f, "forest", t, [st])) for res in by.values()]
+                leads = [pooled_leads(res, f, t, st) for res in by.values()]
+                rows.append([f, st, tau_label(t), *fs,
+                             *(fmt(x.median, 0) if x else "-" for x in leads)])  # fmt: skip
+    return [*text, _table(header, rows)]
+
+
 def lead_verdict(feature: str, strategy: str, tau: int, lead: LeadSummary,
                  base: LeadSummary) -> str:  # fmt: skip
     """Predicting when the median lead exceeds the detector's (tau_f = 0) by a frame or more."""
@@ -620,6 +655,7 @@ def write_report(
         *section_fig9(res, config, out),
         *section_fig10(res, config, out),
         *section_lead(res, config),
+        *section_labels(records, config, meta),
         *section_forest(forest_table),
         *section_balance(res, config),
         *section_all(res),

@@ -65,7 +65,13 @@ from slipguard.predictor.training.frames import (
 )
 from slipguard.predictor.training.frames import trial_features as _trial_features
 from slipguard.tactile.features import Feature
-from slipguard.tactile.labels import relabel, slip_onset, trial_labels
+from slipguard.tactile.labels import (
+    LABEL_SCHEMES,
+    relabel,
+    slip_onset,
+    stored_scheme,
+    trial_labels,
+)
 
 # --- metrics (§3.5) -------------------------------------------------------------------------
 
@@ -86,7 +92,8 @@ class FeatureCache:
         self.catalogue = catalogue
         self.keep = keep
         self._rows: dict[str, list[np.ndarray]] = {}
-        self._frames: OrderedDict[tuple[str, int], FrameSet] = OrderedDict()
+        self._frames: OrderedDict[tuple[str, int, str], FrameSet] = OrderedDict()
+        self._labelled: dict[str, list[Trial]] = {"": self.trials}
         self.computed: dict[str, int] = {}
         self._truth: list[np.ndarray] | None = None
 
@@ -108,13 +115,16 @@ class FeatureCache:
             ]
         return self._truth
 
-    def frames(self, label: str, tau: int) -> FrameSet:
-        """Frames with a target at horizon `tau` (labels shifted by tau, no-contact dropped)."""
-        key = (label, tau)
+    def frames(self, label: str, tau: int, scheme: str = "") -> FrameSet:
+        """Frames with a target at horizon `tau` (labels shifted by tau, no-contact dropped),
+        under the label `scheme` ("" = the trials' own labels)."""
+        key = (label, tau, scheme)
         if key in self._frames:
             self._frames.move_to_end(key)
         else:
-            self._frames[key] = build_frames(self.trials, self.rows(label), tau)
+            if scheme not in self._labelled:
+                self._labelled[scheme] = relabel(self.trials, scheme)
+            self._frames[key] = build_frames(self._labelled[scheme], self.rows(label), tau)
             while len(self._frames) > self.keep:
                 self._frames.popitem(last=False)
         return self._frames[key]
@@ -151,7 +161,7 @@ def run_fit(
 ) -> FitResult:
     """Train one model and score it on each tested object's test frames."""
     start = time.perf_counter()
-    frames = cache.frames(spec.feature, spec.tau)
+    frames = cache.frames(spec.feature, spec.tau, spec.labels)
     tested = spec.tested(objects)
     train, _ = strategy_masks(frames, spec.strategy, tested[0])
     note = _train_problem(frames, train)
@@ -350,6 +360,13 @@ def write_csv(path: Path, records: Sequence[dict[str, Any]]) -> None:
         writer.writerows(rows)
 
 
+def label_counts(trials: Sequence[Trial]) -> dict[str, int]:
+    """Slip frames in contact under every label scheme that applies to `trials`."""
+    simulated = all(np.isfinite(t.slip_speed).any() for t in trials)
+    schemes = [s for s in LABEL_SCHEMES if simulated or s != "sliding"]
+    return {s: int(sum((trial_labels(t, s) == 1).sum() for t in trials)) for s in schemes}
+
+
 def _flat(row: dict[str, Any]) -> dict[str, Any]:
     """A result row for CSV: lists (per-trial leads) as space-separated values."""
     return {k: " ".join(map(str, v)) if isinstance(v, list) else v for k, v in row.items()}
@@ -420,6 +437,8 @@ def evaluate(
         seconds = time.perf_counter() - start
         meta.update(
             config=msgspec.to_builtins(config),
+            labels=stored_scheme(trials),
+            label_counts=label_counts(trials),
             objects=objects,
             n_trials=len(trials),
             dataset=dataset_name or meta.get("dataset", ""),
