@@ -87,6 +87,11 @@ DQ_THRESH_M = 5e-5  # end-effector displacement per frame above which a contact 
 # (~450 counts at ~4 N) below the heavy objects' hold forces.
 PRESS_LIMIT_N = 10.0
 
+# delta of eq. (11), m/s: chosen once by `slipguard experiment delta` (calibration trials over
+# objects of different weight with a tau_f = 0 detector, §2.6); used for every feature and
+# horizon of the campaigns.
+STABILIZATION_DELTA_M_S = 0.02
+
 # Sliding labels: the skin slides over the object faster than the paper's per-frame threshold
 # read as a speed (5 mm/s). Measured on a quick collection, the simulated sliding speed is
 # bimodal: frames of the slip procedure slide at cm/s, static ones under 1 mm/s, and a 1 mm/s

@@ -1,4 +1,5 @@
-"""`slipguard experiment plane|partner|window`: the stabilization campaigns of §3.6 and §3.7.
+"""`slipguard experiment plane|partner|delta|window`: the stabilization campaigns of §3.6 and
+§3.7, the calibration of delta (§2.6) and the reaction window.
 
 Collects the training dataset (unless given), trains the campaign's models (once: S3 per
 object for the plane, S2 for the partner's novel cup), runs the trials through the four
@@ -31,6 +32,7 @@ from slipguard.experiments.campaigns import (
     run_lockstep,
     run_pool,
 )
+from slipguard.experiments.delta import QUICK_DELTA, DeltaCampaign, delta_report, delta_trials
 from slipguard.experiments.store import ResultStore
 
 
@@ -143,6 +145,7 @@ def dataset_seed(dataset: Path) -> int:
 CAMPAIGNS = {  # name: (settings type, quick settings, trials, report)
     "plane": (PlaneCampaign, QUICK_PLANE, plane_trials, plane_report),
     "partner": (PartnerCampaign, QUICK_PARTNER, partner_trials, partner_report),
+    "delta": (DeltaCampaign, QUICK_DELTA, delta_trials, delta_report),
 }
 
 
@@ -223,7 +226,9 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     )
     which = p.add_subparsers(dest="campaign", required=True, metavar="CAMPAIGN")
     helps = {"plane": "the fixed-plane campaign (§3.6, Fig. 11-13)",
-             "partner": "the human-partner campaign (§3.7, §4.6)"}  # fmt: skip
+             "partner": "the human-partner campaign (§3.7, §4.6)",
+             "delta": "calibrate delta of eq. (11): plane trials over objects of different "
+                      "weight with a tau_f = 0 detector (§2.6)"}  # fmt: skip
     for name, (kind, *_) in CAMPAIGNS.items():
         c = which.add_parser(name, help=helps[name], description=kind.__doc__)
         c.add_argument("--out", type=Path, help=f"campaign directory (default runs/{name})")

@@ -26,6 +26,7 @@ from slipguard.constants import (
     NO_SLIP_END_S,
     NOVEL_OBJECT,
     OBJECTS,
+    STABILIZATION_DELTA_M_S,
     TRIAL_MAX_S,
     X_ELECTRODES,
     X_PDC,
@@ -62,6 +63,7 @@ class PlaneCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_
     trials: Annotated[int, Meta(ge=1)] = 10  # per object, feature and horizon
     seed: Annotated[int, Meta(ge=0)] = 0
     pin_factor: Annotated[float, Meta(gt=0.0)] = 3.0
+    delta: Annotated[float, Meta(gt=0.0)] = STABILIZATION_DELTA_M_S  # eq. (11), calibrated
     settle_s: Annotated[float, Meta(ge=0.0)] = 0.5  # pinned and still before the exit (§3.6)
     n_estimators: Annotated[int, Meta(ge=1)] = 50  # trees of the campaign's forests
     no_slip_end_s: Annotated[float, Meta(gt=0.0)] = NO_SLIP_END_S  # §3.6 ending rules
@@ -96,6 +98,7 @@ class PartnerCampaign(msgspec.Struct, forbid_unknown_fields=True, frozen=True, k
     trials: Annotated[int, Meta(ge=1)] = 3  # the paper repeated each predictor three times
     seed: Annotated[int, Meta(ge=0)] = 0
     squeeze_factor: Annotated[float, Meta(gt=0.0)] = 3.0  # the partner's squeeze / hold force
+    delta: Annotated[float, Meta(gt=0.0)] = STABILIZATION_DELTA_M_S  # eq. (11), calibrated
     n_estimators: Annotated[int, Meta(ge=1)] = 50
     # §3.7 has no 2 s rule: the experimenter keeps moving, so a session runs until the
     # controller has seen no slip for PARTNER_SESSION_S (or that long after its first slip);
@@ -154,7 +157,7 @@ def plane_trials(c: PlaneCampaign) -> list[PlannedTrial]:
                 spec = TrialSpec(
                     trial=len(out), scenario="plane", object=obj, seed=seed,
                     model=model_for(feature, tau, obj), exit_velocity=velocity,
-                    pin_factor=c.pin_factor, no_slip_end_s=c.no_slip_end_s,
+                    pin_factor=c.pin_factor, no_slip_end_s=c.no_slip_end_s, delta=c.delta,
                     trial_max_s=c.trial_max_s, settle_s=c.settle_s, end_on_drop=True,
                 )  # fmt: skip
                 out.append(PlannedTrial(spec, feature, tau, rep))
@@ -193,6 +196,7 @@ def partner_trials(c: PartnerCampaign) -> list[PlannedTrial]:
                     spec = partner_trial(
                         len(out), c.object, model_for(feature, tau), seed=c.seed * 1000 + rep,
                         ramp=ramp, pin_factor=c.squeeze_factor, no_slip_end_s=c.no_slip_end_s,
+                        delta=c.delta,
                         trial_max_s=c.trial_max_s,
                     )  # fmt: skip
                     out.append(PlannedTrial(spec, feature, tau, rep))
@@ -281,7 +285,7 @@ def result_row(planned: PlannedTrial, result: TrialResult, arrays: dict) -> dict
         "tau": planned.tau, "repetition": planned.repetition, "model": s.model, "seed": s.seed,
         "ramp": s.ramp, "dropped": result.dropped, "end": result.end, "frames": result.frames,
         "pinned_force": result.pinned_force, "slide_onset": result.slide_onset,
-        "exit_velocity": list(s.exit_velocity),
+        "exit_velocity": list(s.exit_velocity), "delta": s.delta,
     }  # fmt: skip
 
 
