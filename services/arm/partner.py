@@ -12,14 +12,20 @@ physics step; its attitude is held by a stiff rotational spring-damper. So the p
 compliant position-controlled finger: when the robot presses harder it yields a little, when
 the robot retreats it follows only as far as its reference lets it.
 
-The reference motion (`partner_trajectory`) is piecewise constant in velocity: after
-`still_s` at rest, segments of uniform random length (`segment_s`) are pauses with probability
-`pause_probability`, else moves with Gaussian velocities (clipped), the same for the whole
-segment; positions are folded back (reflected) into bounds. Tangentially (world y, z: the
-contact plane) the finger moves within +-`tangential_range_m`; along the normal it changes its
-squeeze: the reference moves by s(t) squeeze depths toward the robot, s in `squeeze_range`,
-where one squeeze depth is the travel that makes the squeeze force (so, with the robot still,
-s = -1 lets go of the object and s < -(1 - 1/squeeze_factor) lets it slip under its weight).
+The reference motion (`partner_trajectory`) is piecewise constant in velocity, as §3.7 has
+the experimenter move: "as soon as the robot touches the object, the experimenter repositions
+his hand" (after `still_s`, the first segment is a retreat of the squeezing finger), then
+sudden moves "where the duration and velocity of the movement is unknown" (§4.6): segments of
+uniform random length (`segment_s`, 0.1-0.5 s) are pauses with probability `pause_probability`,
+else moves with velocities drawn once per segment. Along the normal a move retreats or presses
+with equal odds at a speed |N(mean, std)| of the §3.6 exit's normal component (N(0.05, 0.05)
+m/s, clipped): the plane's exits are the disturbance the controllers were built for, so the
+partner's retreats are of their order (cm/s). Positions are folded back (reflected) into
+bounds. Tangentially (world y, z: the contact plane) the finger moves within
++-`tangential_range_m`; along the normal the reference moves by s(t) squeeze depths toward the
+robot, s in `squeeze_range`, where one squeeze depth is the travel that makes the squeeze force
+(so, with the robot still, s = -1 lets go of the object and s < -(1 - 1/squeeze_factor) lets
+it slip under its weight): the retreats reach past the point where the finger lets go.
 
 Frames: the world's +x axis is the contact normal. The robot's pad faces +x and presses along
 +x; the partner sits at +x of the object and presses along -x. Rest frames first (finger and
@@ -43,7 +49,15 @@ from slipguard.arm.core import DROP_M, ScenarioCore
 from slipguard.arm.objects import ObjectSpec, get_spec
 from slipguard.arm.pa10 import TIP_LINK
 from slipguard.arm.world import PIN_PASSES, SETTLE_STEPS, World
-from slipguard.constants import FRAME_DT, NOVEL_OBJECT, PRESS_LIMIT_N, REST_FRAMES, SUBSTEPS
+from slipguard.constants import (
+    EXIT_NORMAL_MEAN,
+    EXIT_NORMAL_STD,
+    FRAME_DT,
+    NOVEL_OBJECT,
+    PRESS_LIMIT_N,
+    REST_FRAMES,
+    SUBSTEPS,
+)
 from slipguard.errors import UserError
 from slipguard.messages import ArmState, ContactState
 from slipguard.skin_mechanics import tip_stiffness
@@ -95,19 +109,21 @@ def _pair(value: tuple[float, float], name: str) -> tuple[float, float]:
 class PartnerMotion:
     """The partner's reference motion: piecewise-constant velocities, bounded (module doc).
 
-    Speeds: a hand moving an object about at up to a few cm/s (the §3.6 exit velocities have
-    0.05 m/s std); ranges: a few mm tangentially, since the robot only follows the normal
-    (eq. 11) and the BioTac pad is ~14 mm wide; segments: human sub-movements of 0.2-0.8 s.
+    Normal speeds: those of the §3.6 exit's normal component, N(0.05, 0.05) m/s, as a magnitude
+    (retreat or press with equal odds, the first move a retreat: the hand's repositioning);
+    tangential: a few cm/s within a few mm, since the robot only follows the normal (eq. 11)
+    and the BioTac pad is ~14 mm wide; segments: sudden moves of 0.1-0.5 s.
     """
 
-    still_s: float = 0.5  # at rest after the squeeze (the controller starts, §3.7)
-    segment_s: tuple[float, float] = (0.2, 0.8)  # uniform segment duration, s
-    pause_probability: float = 0.3  # a segment is a pause (no motion) with this probability
+    still_s: float = 0.2  # after the squeeze, before the hand repositions (§3.7)
+    segment_s: tuple[float, float] = (0.1, 0.5)  # uniform segment duration, s
+    pause_probability: float = 0.3  # a segment after the first is a pause with this probability
     tangential_speed_std: float = 0.01  # m/s per tangential axis (world y, z)
     tangential_speed_max: float = 0.03  # m/s, clip per axis
     tangential_range_m: float = 0.004  # |y|, |z| offsets of the reference <= this
-    squeeze_rate_std: float = 1.0  # squeeze depths per s along the normal
-    squeeze_rate_max: float = 3.0  # squeeze depths per s, clip
+    normal_speed_mean: float = EXIT_NORMAL_MEAN  # m/s, |N(mean, std)| along the normal
+    normal_speed_std: float = EXIT_NORMAL_STD
+    normal_speed_max: float = 0.15  # m/s, clip (three std above the mean)
     squeeze_range: tuple[float, float] = (-1.5, 1.0)  # s bounds; s > 0 presses harder
     duration_s: float = 30.0  # the motion's length; the partner holds still after it
 
@@ -120,8 +136,9 @@ class PartnerMotion:
             raise PartnerError(f"squeeze_range must contain 0 (the squeeze), got {(s_lo, s_hi)}")
         if not 0.0 <= self.pause_probability <= 1.0:
             raise PartnerError(f"pause_probability must be in [0, 1]: {self.pause_probability}")
-        positive = ("tangential_speed_max", "tangential_range_m", "squeeze_rate_max")
-        for name in ("still_s", "tangential_speed_std", "squeeze_rate_std", *positive):
+        positive = ("tangential_speed_max", "tangential_range_m", "normal_speed_max")
+        for name in ("still_s", "tangential_speed_std", "normal_speed_mean", "normal_speed_std",
+                     *positive):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0) or (name in positive and v == 0.0):
                 raise PartnerError(f"{name} must be a finite number >= 0 (> 0 for limits): {v}")
@@ -186,11 +203,14 @@ def partner_trajectory(
     n_seg = -(-(n - still) // lo) + 1
     lengths = rng.integers(lo, hi + 1, n_seg)
     pause = rng.random(n_seg) < motion.pause_probability
-    rate = np.clip(
-        rng.normal(0.0, motion.squeeze_rate_std, n_seg),
-        -motion.squeeze_rate_max,
-        motion.squeeze_rate_max,
+    pause[0] = False  # the hand's repositioning
+    speed = np.minimum(
+        np.abs(rng.normal(motion.normal_speed_mean, motion.normal_speed_std, n_seg)),
+        motion.normal_speed_max,
     )
+    sign = np.where(rng.random(n_seg) < 0.5, -1.0, 1.0)
+    sign[0] = -1.0  # a retreat: the squeezing finger lets the object go to the robot
+    rate = sign * speed / squeeze_depth_m  # squeeze depths per s
     vt = np.clip(
         rng.normal(0.0, motion.tangential_speed_std, (n_seg, 2)),
         -motion.tangential_speed_max,

@@ -43,8 +43,10 @@ def _run(scenario: PartnerScenario, vx: float, frames: int, stop_on_drop: bool =
 
 @pytest.fixture(scope="module")
 def pressing():
-    """The cup, the robot pressing toward it at 2 mm/s for 4 s after the squeeze."""
-    return _run(PartnerScenario(NOVEL_OBJECT, seed=1), 0.002, REST + 400)
+    """The cup, the robot pressing toward it at 2 mm/s for 4 s after the squeeze, with a
+    partner that moves along the normal at mm/s (the mechanics, not the default cm/s moves)."""
+    gentle = PartnerMotion(normal_speed_mean=0.002, normal_speed_std=0.001)
+    return _run(PartnerScenario(NOVEL_OBJECT, seed=1, motion=gentle), 0.002, REST + 400)
 
 
 # --- determinism ----------------------------------------------------------------------------
@@ -56,7 +58,7 @@ def test_the_same_seed_gives_the_same_frames_and_another_seed_does_not():
     first = frames(4)
     assert first == frames(4)
     other = frames(5)
-    assert first[: REST + 50] == other[: REST + 50]  # the partner is still for 0.5 s
+    assert first[: REST + 20] == other[: REST + 20]  # the partner is still for 0.2 s
     assert first[-1] != other[-1]  # then it moves differently
 
 
@@ -108,13 +110,34 @@ def test_the_partner_reference_is_bounded_and_keeps_changing(seed):
     assert np.allclose(traj.offset[:, 0], -depth * traj.squeeze)
     v = traj.velocity
     assert np.all(np.abs(v[:, 1:]) <= motion.tangential_speed_max + 1e-9)
-    assert np.all(np.abs(v[:, 0]) <= motion.squeeze_rate_max * depth + 1e-9)
+    assert np.all(np.abs(v[:, 0]) <= motion.normal_speed_max + 1e-9)
     assert np.all(v[:still] == 0.0)  # still after the squeeze
-    assert len(traj.onsets) > 20  # segments of <= 0.8 s over 29.5 s
+    assert len(traj.onsets) > 50  # segments of <= 0.5 s over 29.8 s
     assert np.all(traj.onsets > still) and np.all(np.diff(traj.onsets) > 0)
     # the motion covers its range, with many different velocities
     assert np.ptp(traj.offset[:, 1]) > r and np.ptp(traj.squeeze) > 1.0
     assert len(np.unique(np.round(v[:, 1], 6))) > 10
+
+
+def test_the_partner_reference_reaches_the_configured_speeds_and_first_retreats():
+    motion = PartnerMotion()
+    depth = 5e-3  # the cup's: a retreat of 0.1-0.5 s at cm/s goes past the let-go point
+    speeds, first = [], []
+    for seed in range(20):
+        traj = partner_trajectory(motion, depth, np.random.default_rng(seed))
+        vn = traj.velocity[:, 0]  # + = away from the pad (a retreat)
+        start = round(motion.still_s / FRAME_DT)
+        first.append(vn[start])
+        moving = np.abs(vn) > 1e-9
+        speeds.append(np.abs(vn[moving]))
+    speeds = np.concatenate(speeds)
+    assert all(v > 0 for v in first)  # the hand's repositioning retreats
+    # |N(0.05, 0.05)|: median ~0.055 m/s, clipped at 0.15 (frame-weighted, so near it)
+    assert 0.04 < np.median(speeds) < 0.07 and speeds.max() <= motion.normal_speed_max + 1e-9
+    assert np.mean(speeds > 0.1) > 0.05  # the fast tail is there
+    slow = PartnerMotion(normal_speed_mean=0.01, normal_speed_std=0.0)
+    v = partner_trajectory(slow, depth, np.random.default_rng(0)).velocity[:, 0]
+    np.testing.assert_allclose(np.unique(np.round(np.abs(v[np.abs(v) > 1e-9]), 9)), 0.01)
 
 
 def test_the_simulated_finger_follows_its_reference_and_carries_the_object(pressing):
@@ -146,7 +169,8 @@ def test_the_simulated_finger_follows_its_reference_and_carries_the_object(press
         (lambda: PartnerMotion(pause_probability=1.5), PartnerError, "pause_probability"),
         (lambda: PartnerMotion(tangential_speed_std=-0.1), PartnerError, "tangential_speed_std"),
         (lambda: PartnerMotion(tangential_range_m=0.0), PartnerError, "tangential_range_m"),
-        (lambda: PartnerMotion(squeeze_rate_max=float("nan")), PartnerError, "squeeze_rate"),
+        (lambda: PartnerMotion(normal_speed_max=float("nan")), PartnerError, "normal_speed_max"),
+        (lambda: PartnerMotion(normal_speed_std=-1.0), PartnerError, "normal_speed_std"),
         (lambda: PartnerMotion(duration_s=0.2), PartnerError, "duration_s"),
         (lambda: PartnerScenario("teapot"), ObjectError, "unknown object"),
         (lambda: PartnerScenario(NOVEL_OBJECT, squeeze_factor=0.0), PartnerError, "squeeze"),
