@@ -189,29 +189,37 @@ def run_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_window(args: argparse.Namespace) -> int:
-    """`slipguard experiment window`: the reaction-window trials (in-process, resumable)."""
-    from slipguard.experiments.window import (
-        QUICK_WINDOW,
-        WindowCampaign,
-        window_job,
-        window_report,
-        window_trials,
-    )
+def scripted_campaigns() -> dict[str, tuple]:
+    """name: (settings type, quick settings, trials, pool job, report) of the campaigns whose
+    responses are scripted (no model, in-process)."""
+    from slipguard.experiments import partner_script as ps
+    from slipguard.experiments import window as w
 
+    return {
+        "window": (w.WindowCampaign, w.QUICK_WINDOW, w.window_trials, w.window_job,
+                   w.window_report),
+        "partner-script": (ps.PartnerScriptCampaign, ps.QUICK_PARTNER_SCRIPT,
+                           ps.partner_script_trials, ps.partner_script_job,
+                           ps.partner_script_report),
+    }  # fmt: skip
+
+
+def run_scripted(args: argparse.Namespace) -> int:
+    """`slipguard experiment window|partner-script`: scripted trials (in-process, resumable)."""
+    kind, quick, make_trials, job, report = scripted_campaigns()[args.campaign]
     if args.quick and args.config:
         raise ConfigError("--quick and --config exclude each other")
     if args.workers < 1:
         raise ConfigError(f"--workers {args.workers}: need at least 1")
-    c = QUICK_WINDOW if args.quick else load_config(WindowCampaign, args.config)
-    store = ResultStore((args.out or Path("runs") / "window") / "window", settings=c)
-    planned = window_trials(c)
+    c = quick if args.quick else load_config(kind, args.config)
+    store = ResultStore((args.out or Path("runs") / args.campaign) / args.campaign, settings=c)
+    planned = make_trials(c)
     done = store.done()
     todo = [(p, args.sensor_seed) for p in planned if p.spec.trial not in done]
     print(f"{len(planned)} trials, {len(done)} stored, {len(todo)} to run (in-process)")
     start = time.perf_counter()
-    run_pool(window_job, todo, store, args.workers)
-    print(window_report(store))
+    run_pool(job, todo, store, args.workers)
+    print(report(store))
     print(f"{len(todo)} trials in {time.perf_counter() - start:.0f} s; report: "
           f"{store.root / 'report.md'}")  # fmt: skip
     return 0
@@ -238,18 +246,26 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         c.add_argument("--in-process", action="store_true", help="compose the cores directly")
         c.add_argument("--workers", type=int, default=2, help="processes or stacks (default 2)")
         c.set_defaults(run=run_campaign)
-    w = which.add_parser(
-        "window", help="how late may the controller react? (a scripted trigger, no model)",
-        description="The fixed-plane trial (§3.6) with a scripted trigger instead of a model: "
-        "eq. (11) starts d frames into the exit and stays on, so success depends on the "
-        "reaction delay alone; the plane campaign's exits and seeds. Runs in-process (no "
-        "model, no stack); settings: WindowCampaign (objects, delays, trials, seed, "
-        "pin_factor, settle_s, trial_max_s).",
-    )  # fmt: skip
-    w.add_argument("--out", type=Path, help="campaign directory (default runs/window)")
-    w.add_argument("--quick", action="store_true", help="a small campaign (tests, demos)")
-    w.add_argument("--config", type=Path, help="TOML settings (WindowCampaign)")
-    w.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    w.add_argument("--sensor-seed", type=int, default=0,
-                   help="simulated BioTac: the training dataset's seed (default 0)")  # fmt: skip
-    w.set_defaults(run=run_window)
+    scripted = {
+        "window": ("how late may the controller react? (a scripted trigger, no model)",
+                   "The fixed-plane trial (§3.6) with a scripted trigger instead of a model: "
+                   "eq. (11) starts d frames into the exit and stays on, so success depends on "
+                   "the reaction delay alone; the plane campaign's exits and seeds. Settings: "
+                   "WindowCampaign (objects, delays, trials, seed, pin_factor, settle_s, "
+                   "trial_max_s)."),
+        "partner-script": ("partner sessions with a one-frame or a sustained scripted response",
+                           "Partner sessions (§3.7) with a scripted responder instead of a "
+                           "model: slip said one frame per partner move (onset) or while the "
+                           "partner moves (sustained), the ramped delta(t) of §4.6. Settings: "
+                           "PartnerScriptCampaign (sessions, modes, seed, delta, ramp, "
+                           "squeeze_factor, session_s)."),
+    }  # fmt: skip
+    for name, (short, long) in scripted.items():
+        w = which.add_parser(name, help=short, description=long + " Runs in-process.")
+        w.add_argument("--out", type=Path, help=f"campaign directory (default runs/{name})")
+        w.add_argument("--quick", action="store_true", help="a small campaign (tests, demos)")
+        w.add_argument("--config", type=Path, help="TOML settings")
+        w.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+        seed_help = "simulated BioTac: the training dataset's seed (default 0)"
+        w.add_argument("--sensor-seed", type=int, default=0, help=seed_help)
+        w.set_defaults(run=run_scripted)

@@ -265,12 +265,38 @@ def window_why(window: Path, plane_rows: list[dict], model_delay: float) -> str:
     )
 
 
+def partner_script_why(root: Path) -> str:
+    """The scripted partner responses (`slipguard experiment partner-script`) and their check."""
+    from slipguard.experiments.partner_script import drops_by_mode, partner_script_check
+
+    if not (root / "results.jsonl").exists():
+        return f"### partner: scripted responses\n\nNo scripted sessions stored in {root}."
+    rows = ResultStore(root, readonly=True).rows()
+    drops = drops_by_mode(rows)
+    table = md_table(["responder", "dropped / sessions"],
+                     ([m, f"{d}/{n}"] for m, (d, n) in drops.items()))  # fmt: skip
+    check = partner_script_check(rows)
+    return ("### partner: scripted responses (how long must a response last?)\n\n"
+            "`slipguard experiment partner-script`: slip said one frame per partner move "
+            "(onset) or while the partner's hand moves (sustained), the ramped delta(t).\n\n"
+            + table + ("\n\n" + checks_md([check]) if check else ""))  # fmt: skip
+
+
 def findings_md(findings: list[tuple[str, str, str]]) -> str:
     return md_table(["the paper found", "we measure", "verdict"], findings)
 
 
+def checks_md(checks: list[tuple[str, str, str]]) -> str:
+    """Falsifiable checks (issue 13): what should hold if the rig and controllers are sound."""
+    return md_table(["check", "we measure", "verdict"], checks)
+
+
 def write_report(
-    plane: Path | None, partner: Path | None, out: Path, window: Path | None = None
+    plane: Path | None,
+    partner: Path | None,
+    out: Path,
+    window: Path | None = None,
+    partner_script: Path | None = None,
 ) -> Path:
     """The report (Markdown, figures beside it) of whichever campaigns are stored."""
     from slipguard.cli.experiment import partner_report, plane_report
@@ -306,10 +332,12 @@ def write_report(
                 "### plane: closed-loop timing and lead on sliding",
                 timing_md(cells),
                 "### plane: falsifiable checks",
-                findings_md(plane_checks(rows, cells)),
+                checks_md(plane_checks(rows, cells)),
             ]
             if window is not None and (window / "results.jsonl").exists():
                 parts.append(window_why(window, rows, median_delay(delays)))
+    if partner_script is not None:
+        parts.append(partner_script_why(partner_script))
     out.write_text("\n\n".join(parts) + "\n")
     return out
 
@@ -326,12 +354,15 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
                    help="partner store")  # fmt: skip
     p.add_argument("--window", type=Path, default=Path("runs/window/window"),
                    help="reaction-window store (`slipguard experiment window`)")  # fmt: skip
+    scripted = "scripted partner sessions (`slipguard experiment partner-script`)"
+    p.add_argument("--partner-script", type=Path, help=scripted,
+                   default=Path("runs/partner-script/partner-script"))  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("runs/report.md"), help="report file")
     p.set_defaults(run=lambda args: _run(args))
 
 
 def _run(args: argparse.Namespace) -> int:
-    path = write_report(args.plane, args.partner, args.out, args.window)
+    path = write_report(args.plane, args.partner, args.out, args.window, args.partner_script)
     print(path.read_text())
     print(f"report: {path}")
     return 0

@@ -101,7 +101,9 @@ def run_window_trial(spec: TrialSpec, delay: int, sensor_seed: int = 0) -> Trace
     """One trial with the scripted trigger in place of a model."""
     from slipguard.stack.runner import run_composed
 
-    return run_composed(spec, lambda ctl: ScriptedTrigger(ctl, delay), sensor_seed=sensor_seed)
+    return run_composed(
+        spec, lambda ctl, _arm: ScriptedTrigger(ctl, delay), sensor_seed=sensor_seed
+    )
 
 
 def window_job(job: tuple[PlannedTrial, int]) -> tuple[dict, dict[str, np.ndarray]]:

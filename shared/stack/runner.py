@@ -67,21 +67,22 @@ def run_loop(
 def run_trial(spec: TrialSpec, predictor: PredictorLike, *, sensor_seed: int = 0) -> Trace:
     """One trial of `spec` in-process: the cores every service builds, composed directly."""
     predictor.reset()
-    return run_composed(spec, lambda _controller: predictor, sensor_seed=sensor_seed)
+    return run_composed(spec, lambda _controller, _arm: predictor, sensor_seed=sensor_seed)
 
 
 def run_composed(
     spec: TrialSpec,
-    predictor_for: Callable[[Stabilizer], PredictorLike],
+    predictor_for: Callable[[Stabilizer, ScenarioCore], PredictorLike],
     *,
     sensor_seed: int = 0,
 ) -> Trace:
-    """One trial of `spec` whose predictor is made from the trial's controller (a scripted
-    trigger reads the controller's state; a model ignores it)."""
+    """One trial of `spec` whose predictor is made from the trial's controller and arm (a
+    scripted trigger reads the controller's state or the scenario's ground truth; a model
+    ignores both)."""
     arm = arm_core(spec)
     try:
         sensor, controller = sensor_core(spec, sensor_seed), controller_core(spec)
-        predictor = predictor_for(controller)
+        predictor = predictor_for(controller, arm)
         trace = run_loop(arm, sensor, predictor, controller, spec.max_frames, spec.end_on_drop)
         end = trial_end(spec, arm, trace.commands[-1])
         trace.result = trial_result(spec, arm, len(trace.commands), end)
