@@ -308,7 +308,9 @@ def _modes(trace: Mapping[str, Any]) -> np.ndarray:
 class ExitTiming:
     """A plane trial's closed-loop timing (frames): from the exit's start to the first slip
     said (the controller's first stabilize frame), and the lead of that response on the true
-    onset of sliding (positive: before the skin slid). None where a trial has no such event."""
+    onset of sliding (positive: before the skin slid). None where a trial has no such event,
+    and no lead when the skin first slid more than the longest horizon (20 frames) after the
+    response: a later slide (while stabilizing) is not the one the response announced."""
 
     response: int | None
     lead: int | None
@@ -322,6 +324,8 @@ def exit_timing(modes: Sequence[str], slide_onset: int) -> ExitTiming:
     start = modes.index("exit") if "exit" in modes else None
     response = said - start if said is not None and start is not None else None
     lead = slide_onset - said if said is not None and slide_onset >= 0 else None
+    if lead is not None and lead > max(HORIZONS_FRAMES):
+        lead = None
     return ExitTiming(response, lead)
 
 

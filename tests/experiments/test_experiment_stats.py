@@ -435,3 +435,20 @@ def test_plots_write_valid_pngs(tmp_path, campaign):
         assert path.stat().st_size > 0
         width, height = _png_size(path)
         assert width > 100 and height > 100
+
+
+def test_exit_timing_counts_from_the_exit_and_leads_only_on_the_announced_slide():
+    modes = ["waiting"] * 3 + ["settle"] * 2 + ["exit"] * 4 + ["stabilize"] * 30
+    said = modes.index("stabilize")  # frame 9: four exit frames
+    t = es.exit_timing(modes, slide_onset=said + 2)
+    assert (t.response, t.lead) == (4, 2)  # pressed two frames before the skin slid
+    assert es.exit_timing(modes, slide_onset=said - 3).lead == -3  # late
+    assert es.exit_timing(modes, slide_onset=said + 200).lead is None  # a later slide
+    assert es.exit_timing(modes, slide_onset=-1).lead is None  # never slid
+    quiet = es.exit_timing(["waiting", "exit", "exit", "done"], slide_onset=2)
+    assert (quiet.response, quiet.lead) == (None, None)  # slip never said
+
+
+def test_slip_bursts_are_the_runs_of_slip_said():
+    assert es.slip_bursts(np.array([0, 1, 1, 0, 0, 1, 0, 1, 1, 1], bool)) == [2, 1, 3]
+    assert es.slip_bursts(np.zeros(4, bool)) == []
