@@ -4,7 +4,8 @@ of calibration trials where several objects of different weight were tested".
 Fixed-plane trials (§3.6) with a tau_f = 0 detector (the delta-feature forest, S3: the object
 never seen in training) over objects from the lightest to the heaviest hold force, for each
 candidate delta. The chosen delta is the one that holds the most trials over all objects (the
-smaller on a tie: the gentler press); it is chosen once and stored as
+smaller on a tie: the gentler press; none when every candidate holds as many: the trials
+cannot tell them apart, and the stored value stays); it is chosen once and stored as
 `constants.STABILIZATION_DELTA_M_S`, which the plane and partner campaigns use for every
 feature and horizon (never tuned per feature or horizon). The exits and seeds are not the plane
 campaign's: the calibration does not see the trials it is judged on.
@@ -18,6 +19,7 @@ from typing import Annotated
 import msgspec
 from msgspec import Meta
 
+from slipguard.constants import STABILIZATION_DELTA_M_S
 from slipguard.experiments.campaigns import (
     PlaneCampaign,
     PlannedTrial,
@@ -79,10 +81,14 @@ def held_by_delta(rows: list[dict]) -> dict[float, dict[str, tuple[int, int]]]:
     return {d: {o: (h, n) for o, (h, n) in cells.items()} for d, cells in out.items()}
 
 
-def choose_delta(rows: list[dict]) -> float:
-    """The delta that holds the most trials over all objects; the smaller one on a tie."""
+def choose_delta(rows: list[dict]) -> float | None:
+    """The delta that holds the most trials over all objects, the smaller one on a tie; None
+    when every candidate holds as many (no evidence for any)."""
     table = held_by_delta(rows)
-    return min(table, key=lambda d: (-sum(h for h, _ in table[d].values()), d))
+    held = {d: sum(h for h, _ in cells.values()) for d, cells in table.items()}
+    if len(table) > 1 and len(set(held.values())) == 1:
+        return None
+    return min(held, key=lambda d: (-held[d], d))
 
 
 def delta_report(store: ResultStore) -> str:
@@ -101,11 +107,18 @@ def delta_report(store: ResultStore) -> str:
         body.append([f"{d:g}", *(f"{cells[o][0]}/{cells[o][1]}" if o in cells else "-"
                                  for o in objects), f"{held}/{n}"])  # fmt: skip
     chosen = choose_delta(rows)
+    verdict = (
+        f"Chosen: delta = {chosen:g} m/s (most held over all objects; the smaller on a tie). "
+        "Store it once as `constants.STABILIZATION_DELTA_M_S`."
+        if chosen is not None
+        else "No choice: every candidate holds as many trials, so these trials cannot tell the "
+        f"deltas apart; `constants.STABILIZATION_DELTA_M_S` stays {STABILIZATION_DELTA_M_S:g} "
+        "m/s."
+    )
     text = (
         f"# delta calibration (eq. 11, §2.6): {len(rows)} trials, tau_f = 0 detector\n\n"
         + md_table(["delta (m/s)", *objects, "all"], body)
-        + f"\n\nChosen: delta = {chosen:g} m/s (most held over all objects; the smaller on a "
-        "tie). Store it once as `constants.STABILIZATION_DELTA_M_S`.\n"
+        + f"\n\n{verdict}\n"
     )
     (Path(store.root) / "report.md").write_text(text)
     return text

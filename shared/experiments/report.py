@@ -219,7 +219,7 @@ def plane_why(rows: list[dict], delays: dict[tuple[str, int], list[int]]) -> str
         "is per object.\n\n"
         + table
         + f"\n\nHow trials ended: {ends}; {capped} of {len(rows)} ran for 10 s or more (slip "
-        "kept being said while the object was held at the pressure limit)."
+        "said again within every 2 s while the controller pressed)."
     )
 
 

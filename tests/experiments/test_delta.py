@@ -29,6 +29,8 @@ def test_the_choice_holds_the_most_trials_and_the_smaller_delta_on_a_tie():
     assert choose_delta(rows(table)) == 0.01  # 3 held, as 0.06: the gentler press wins
     table[(0.06, "ball")] = [True, True]
     assert choose_delta(rows(table)) == 0.06
+    flat = {(d, "box"): [True, False] for d in (0.01, 0.04, 0.06)}
+    assert choose_delta(rows(flat)) is None  # no candidate differs: no evidence for any
 
 
 def test_every_exit_meets_every_candidate_and_only_the_detector_is_used():
@@ -57,5 +59,6 @@ def test_the_cli_calibrates_in_process_and_names_the_choice(quick_dataset, tmp_p
     assert done.returncode == 0, done.stderr[-2000:]
     stored = ResultStore(tmp_path / "d" / "delta").rows()
     assert sorted(r["delta"] for r in stored) == [0.005, 0.06]
-    assert f"Chosen: delta = {choose_delta(stored):g} m/s" in done.stdout
+    chosen = choose_delta(stored)
+    assert (f"Chosen: delta = {chosen:g} m/s" if chosen else "No choice: every") in done.stdout
     assert "| 0.005 |" in done.stdout and "| 0.06 |" in done.stdout

@@ -58,7 +58,7 @@ def assert_same_trial(got, want):
 def test_lockstep_stack_equals_the_in_process_trial(models, router, scenario):
     _, registry = models
     if scenario == "plane":
-        spec = plane_trial(0, "box", FOLLOWED, seed=3)
+        spec = plane_trial(0, "box", FOLLOWED, seed=2, max_frames=400)  # slip said, held
     else:  # the human partner (§3.7) with the novel cup and the ramped delta of §4.6
         spec = partner_trial(0, NOVEL_OBJECT, FOLLOWED, seed=4, ramp=0.05, max_frames=600)
     want = in_process(spec, registry)
@@ -99,9 +99,11 @@ def test_a_retried_trial_number_is_not_answered_by_its_earlier_attempt(models):
 
 
 def new_version(dataset, name, seed):
-    """Another fit of the model `name` (delta forest, tau 10): same name, other weights."""
+    """Another fit of the model `name` (delta forest, tau 10): same name, other weights (a
+    coarse forest, so that its probabilities differ from the served one's on most frames)."""
     data = TrainingData(dataset)
-    job = ModelJob(name, make_feature("delta"), "forest", {"n_estimators": 20}, 10)
+    coarse = {"n_estimators": 3, "max_leaf_nodes": 4}
+    job = ModelJob(name, make_feature("delta"), "forest", coarse, 10)
     return export_fitted(job, fit_job(job, data, seed=seed, n_jobs=1), data)
 
 
@@ -132,7 +134,7 @@ def test_swap_mid_trial_answers_every_frame_once_and_refuses_bad_models(models):
             single_onnx,
         ),
     }
-    spec = plane_trial(1, "tape", FOLLOWED, seed=5, max_frames=700)
+    spec = plane_trial(0, "tape", FOLLOWED, seed=5, max_frames=700)  # in contact 7 s
     seen: list[SlipPrediction] = []
     with running_stack(registry, "lockstep") as stack:
         keys = stack.keys
