@@ -89,7 +89,10 @@ PRESS_LIMIT_N = 10.0
 
 # delta of eq. (11), m/s: chosen once by `slipguard experiment delta` (calibration trials over
 # objects of different weight with a tau_f = 0 detector, §2.6); used for every feature and
-# horizon of the campaigns.
+# horizon of the campaigns. Run on 2026-12-17 (100 trials, marker to watering can, 0.005-0.06
+# m/s): every candidate held 13/20, so the trials cannot choose and the earlier 0.02 stays
+# (the plane exit is stopped by the first slip said; how hard the finger then presses does
+# not change which objects stay).
 STABILIZATION_DELTA_M_S = 0.02
 
 # Sliding labels: the skin slides over the object faster than the paper's per-frame threshold
