@@ -115,7 +115,7 @@ class ContactState(_Message, frozen=True, kw_only=True):
     """Simulated fingertip contact over the 22 physics substeps of one frame (sensor frame).
 
     This is ground truth from the physics engine. The BioTac model turns it into a frame; the
-    slip label never enters it (labels come from kinematics alone).
+    slip label never enters it (labels come from the sliding speed or the kinematics).
     """
 
     seq: Seq
