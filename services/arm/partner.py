@@ -123,7 +123,7 @@ class PartnerMotion:
     tangential_range_m: float = 0.004  # |y|, |z| offsets of the reference <= this
     normal_speed_mean: float = EXIT_NORMAL_MEAN  # m/s, |N(mean, std)| along the normal
     normal_speed_std: float = EXIT_NORMAL_STD
-    normal_speed_max: float = 0.15  # m/s, clip (three std above the mean)
+    normal_speed_max: float = 0.15  # m/s, clip (two std above the mean)
     squeeze_range: tuple[float, float] = (-1.5, 1.0)  # s bounds; s > 0 presses harder
     duration_s: float = 30.0  # the motion's length; the partner holds still after it
 

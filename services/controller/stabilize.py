@@ -174,8 +174,9 @@ class Stabilizer:
             if (seq - self._contact_since) * FRAME_DT < c.settle_s:
                 return np.zeros(3)
             self.mode, self._exit_since = "exit", seq
+        slip = pred.slip and pred.contact and in_contact  # never slip out of contact
         if self.mode == "exit":
-            if not pred.slip:
+            if not slip:
                 if (seq - self._exit_since) * FRAME_DT >= c.no_slip_end_s:
                     self.mode = "done"  # slip never predicted: the finger has long left (§3.6)
                     return np.zeros(3)
@@ -183,7 +184,7 @@ class Stabilizer:
             self.mode, self._active_since = "stabilize", seq
         if self.mode == "done":
             return np.zeros(3)
-        return self._stabilize(pred.slip and pred.contact and in_contact, seq)
+        return self._stabilize(slip, seq)
 
     def _stabilize(self, slip: bool, seq: int) -> np.ndarray:
         c = self.config
@@ -192,7 +193,8 @@ class Stabilizer:
             self._slip_since = seq if self._slip_since is None else self._slip_since
         else:
             self._slip_since = None
-        quiet_s = (seq - (self._last_slip if self._last_slip is not None else seq)) * FRAME_DT
+        last = self._last_slip if self._last_slip is not None else self._active_since
+        quiet_s = (seq - last) * FRAME_DT
         active_s = (seq - self._active_since) * FRAME_DT
         if quiet_s >= c.no_slip_end_s or active_s >= c.trial_max_s:
             self.mode = "done"

@@ -98,21 +98,31 @@ def partner_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
 
 def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
     """Per trial: feature, tau, object, held, exit timing (`stats.exit_timing`), the followed
-    model's slip bursts after its first slip said, and whether the exit pushed toward the
-    plane (its component away from the wall < 0)."""
+    model's slip bursts from its first slip said in the exit on, whether stabilizing ran for the
+    campaign's whole trial_max_s, and whether the exit pushed toward the plane (its component
+    away from the wall < 0)."""
+    import json
+
     from slipguard.experiments import stats as st
     from slipguard.trials import WALL_EXIT
 
+    settings = store.root / "campaign.json"
+    max_s = json.loads(settings.read_text()).get("trial_max_s") if settings.exists() else None
+    full = round(FRAME_HZ * (max_s or TRIAL_MAX_S))
     out = []
     for r in rows:
         trace = store.trace(r["trial"])
-        timing = st.exit_timing(trace["mode"].astype(str), r.get("slide_onset", -1))
+        modes = trace["mode"].astype(str)
+        timing = st.exit_timing(modes, r.get("slide_onset", -1))
+        stabilizing = np.flatnonzero(modes == "stabilize")
+        first = stabilizing[0] if len(stabilizing) else len(modes)
         exit_v = r.get("exit_velocity")
         out.append({
             "feature": r["feature"], "tau": r["tau"], "object": r["object"],
             "held": not r["dropped"], "response": timing.response, "lead": timing.lead,
             "slid": r.get("slide_onset", -1) >= 0,
-            "bursts": st.slip_bursts(trace["slip"].astype(bool)),
+            "bursts": st.slip_bursts(trace["slip"].astype(bool)[first:]),
+            "full_length": len(stabilizing) >= full,
             "toward": None if exit_v is None else float(np.dot(exit_v, WALL_EXIT)) < 0,
         })  # fmt: skip
     return out
@@ -156,10 +166,10 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
         out.append((f"detectors' (tau_f 0) median delay after the exit >= 2 frames: {obj}",
                     f"{med:g} frames (n = {len(d)})" if d else "no response",
                     verdict(None if not d else med >= 2)))  # fmt: skip
-    capped = sum(r["frames"] >= FRAME_HZ * TRIAL_MAX_S for r in rows)
-    out.append(("fewer than 10% of plane trials last the full 10 s",
-                f"{capped}/{len(rows)} ({100 * capped / len(rows):.0f}%)",
-                verdict(capped < 0.1 * len(rows))))  # fmt: skip
+    capped = sum(c["full_length"] for c in cells)
+    out.append(("fewer than 10% of plane trials stabilize for the full trial_max_s (10 s)",
+                f"{capped}/{len(cells)} ({100 * capped / len(cells):.0f}%)",
+                verdict(capped < 0.1 * len(cells))))  # fmt: skip
     spectral = [b for c in cells if c["feature"] == "spectral" for b in c["bursts"]]
     if spectral:
         p90 = float(np.percentile(spectral, 90))

@@ -166,6 +166,10 @@ def label_trial(
                              "recording): use labels 'tangential' or 'paper'")  # fmt: skip
         return label_sliding(tared_pdc, trial.slip_speed, p_thresh, speed_thresh)
     if scheme == "tangential":
+        if not np.isfinite(trial.tip_orientation).any():
+            who = trial.meta.get("id", "?")
+            raise ValueError(f"trial {who} has no tip orientation (a source or file without "
+                             "it): use labels 'sliding' or 'paper'")  # fmt: skip
         normals = estimated_normals(trial)
         return label_tangential(tared_pdc, trial.tip_position, normals, p_thresh, dq_thresh)
     if scheme == "paper":

@@ -97,6 +97,16 @@ def test_trial_ends_after_two_quiet_seconds_or_ten_in_all():
     assert [c.mode for c in cmds].index("done") == 1000
 
 
+def test_a_slip_said_out_of_contact_does_not_end_the_exit():
+    ctl = make()
+    run(ctl, [False])  # contact: exiting
+    ctl.on_frame(frame(1))
+    off = SlipPrediction(seq=1, stamp_ns=0, model="m", horizon_frames=10, probability=0.9,
+                         slip=True, contact=False)  # fmt: skip
+    cmd = ctl.on_prediction(off, now_ns=10_000_000)
+    assert cmd.mode == "exit" and cmd.linear == [-0.05, 0.0, 0.0]
+
+
 def test_never_presses_on_a_frame_out_of_contact():
     ctl = make()
     run(ctl, [True, True])  # stabilizing

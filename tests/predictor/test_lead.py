@@ -6,7 +6,12 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from slipguard.predictor.evaluation.lead import approach_start, lead_frames, summarize
+from slipguard.predictor.evaluation.lead import (
+    approach_start,
+    lead_frames,
+    summarize,
+    window_start,
+)
 from slipguard.tactile.labels import slip_onset
 
 #                 0   1  2  3  4  5  6  7  8  9 10 11 12 13 14 15
@@ -20,27 +25,38 @@ def said_at(*frames: int) -> np.ndarray:
     return out
 
 
-def test_the_onset_and_the_approach_of_the_trace():
+def test_the_onset_the_approach_and_the_window_of_the_trace():
     assert slip_onset(TRUTH) == ONSET
     assert approach_start(TRUTH, ONSET) == 3
+    assert window_start(TRUTH, ONSET, 5) == 6  # tau_f 5: read from 5 frames before the onset
+    assert window_start(TRUTH, ONSET, 20) == 3  # a long horizon: the whole approach
+    assert window_start(TRUTH, ONSET, 0) == ONSET  # a detector: from the onset on
 
 
 def test_lead_is_positive_ahead_of_the_onset_zero_on_it_negative_late():
-    assert lead_frames(said_at(7), TRUTH, ONSET) == 4
-    assert lead_frames(said_at(11), TRUTH, ONSET) == 0
-    assert lead_frames(said_at(13), TRUTH, ONSET) == -2
-    assert lead_frames(said_at(), TRUTH, ONSET) is None
+    assert lead_frames(said_at(7), TRUTH, ONSET, 10) == 4
+    assert lead_frames(said_at(11), TRUTH, ONSET, 10) == 0
+    assert lead_frames(said_at(13), TRUTH, ONSET, 10) == -2
+    assert lead_frames(said_at(), TRUTH, ONSET, 10) is None
 
 
-def test_a_slip_said_on_the_touch_down_slide_is_not_a_lead():
+def test_a_slip_said_before_the_window_is_a_false_alarm_not_a_lead():
     # the detector answering the real one-frame slide at touch-down, then the onset 1 late
-    assert lead_frames(said_at(2, 12), TRUTH, ONSET) == -1
+    assert lead_frames(said_at(2, 12), TRUTH, ONSET, 0) == -1
+    # a model that says slip on every frame leads by its horizon, not by the whole approach
+    always = np.ones(len(TRUTH), bool)
+    assert lead_frames(always, TRUTH, ONSET, 5) == 5
+    assert lead_frames(always, TRUTH, ONSET, 0) == 0
+    assert lead_frames(said_at(7), TRUTH, ONSET, 2) is None  # said early, then never again
 
 
-@given(first=st.integers(3, 14))
-def test_a_model_that_says_slip_from_frame_k_on_leads_by_onset_minus_k(first):
+@given(first=st.integers(3, 14), horizon=st.integers(0, 20))
+def test_a_model_that_says_slip_from_frame_k_on_leads_by_onset_minus_k_capped_by_tau(
+    first, horizon
+):
     said = np.arange(len(TRUTH)) >= first
-    assert lead_frames(said, TRUTH, ONSET) == ONSET - first
+    want = min(ONSET - first, horizon, ONSET - approach_start(TRUTH, ONSET))
+    assert lead_frames(said, TRUTH, ONSET, horizon) == want
 
 
 def test_summary_counts_misses_and_the_share_ahead():

@@ -1,12 +1,15 @@
 """Lead time: how many frames before the true onset of sliding a model first says "slip".
 
 The measure that tells prediction from detection (issue 13). On a trial with a slip onset
-(`slip_onset`, the skin's true sliding in simulation), the model's answers are read over the
-*approach*: the contact frames labelled static right before the onset. The lead is the onset
-minus the first frame from the approach on that the model says slip: positive = ahead of the
-slip, 0 = at its first frame, negative = late. A model that never says slip has no lead (a miss).
-A "slip" said earlier in the approach than the model's horizon is a false alarm at that horizon;
-those are the false positives of the frame scores, counted there.
+(`slip_onset`, the skin's true sliding in simulation) that follows static contact, the model's
+answers are read from the
+start of its *window*: the contact frames labelled static right before the onset (the
+approach), but no earlier than the model's horizon tau_f before it. The lead is the onset minus
+the first frame from the window on that the model says slip: positive = ahead of the slip, 0 =
+at its first frame, negative = late; so it is at most tau_f (a detector leads by 0 at best). A
+model that never says slip has no lead (a miss). A "slip" said before the window is a false
+alarm at the model's horizon: those are the false positives of the frame scores, counted there,
+not a lead (a model that says slip all the time would otherwise lead by the whole approach).
 """
 
 from __future__ import annotations
@@ -28,9 +31,14 @@ def approach_start(label: np.ndarray, onset: int) -> int:
     return int(broken[-1] + 1) if len(broken) else 0
 
 
-def lead_frames(said: np.ndarray, label: np.ndarray, onset: int) -> int | None:
-    """Onset minus the first frame (from the approach on) said slip; None if never said."""
-    start = approach_start(label, onset)
+def window_start(label: np.ndarray, onset: int, horizon: int) -> int:
+    """Where the answers to an onset are read from: the approach, at most `horizon` frames."""
+    return max(approach_start(label, onset), onset - horizon)
+
+
+def lead_frames(said: np.ndarray, label: np.ndarray, onset: int, horizon: int) -> int | None:
+    """Onset minus the first frame (from the window on) said slip; None if never said."""
+    start = window_start(label, onset, horizon)
     hits = np.flatnonzero(np.asarray(said, bool)[start:])
     return None if not len(hits) else int(onset - (start + hits[0]))
 
@@ -45,7 +53,7 @@ class LeadSummary:
     q1: float
     q3: float
     ahead: float  # fraction of the answered trials with lead > 0
-    approach: float  # median approach length (frames): the most a lead can be
+    approach: float  # median window length (frames): the most a lead can be
 
     def as_dict(self) -> dict[str, float]:
         return {f"lead_{k}": v for k, v in self.__dict__.items()}

@@ -386,12 +386,14 @@ def section_lead(res: Results, config: EvaluateConfig) -> list[str]:
     taus = sorted(config.horizons)
     text = [
         "## 5. Lead time: does prediction predict?\n",
-        "On the test trials with a slip onset (the first run of >= 3 frames of true sliding), "
-        'the frames between the first "slip" the model says, from the static approach to the '
-        "onset on, and the onset: positive = ahead of the slip, 0 = on its first frame. The "
-        "most a lead can be is the approach's length. False alarms: the share of test frames "
-        "with a static target that the model calls slip. A horizon that leads by no more than "
-        "tau_f = 0 is not predicting.\n",
+        "On the test trials with a slip onset (the first run of >= 3 frames of true sliding) "
+        "after static contact (a slide on touching down cannot be announced), "
+        'the frames between the first "slip" the model says, read from at most tau_f frames '
+        "before the onset (and not before the static approach to it), and the onset: positive "
+        "= ahead of the slip, 0 = on its first frame; the most a lead can be is that window "
+        "(tau_f, or a shorter approach), so a detector leads by 0 at best. Earlier answers are "
+        "false alarms: the share of test frames with a static target that the model calls "
+        "slip. A horizon that leads by no more than tau_f = 0 is not predicting.\n",
     ]
     rows, verdicts = [], []
     for s in config.horizon_strategies:
@@ -411,7 +413,7 @@ def section_lead(res: Results, config: EvaluateConfig) -> list[str]:
     if not rows:
         return [*text, "No lead times in this run (results of an earlier version).\n"]
     text.append(_table(["feature", "strategy", "tau_f", "trials", "lead median [q1, q3]",
-                        "ahead", "missed", "approach", "false alarms"], rows))  # fmt: skip
+                        "ahead", "missed", "window", "false alarms"], rows))  # fmt: skip
     return [*text, "\n".join(f"- {v}" for v in verdicts) + "\n"]
 
 

@@ -40,7 +40,13 @@ from slipguard.data.dataset import Trial
 from slipguard.errors import UserError
 from slipguard.pool import spawn_map
 from slipguard.predictor.classifiers import make_classifier
-from slipguard.predictor.evaluation.lead import NEVER, approach_start, lead_frames, summarize
+from slipguard.predictor.evaluation.lead import (
+    NEVER,
+    approach_start,
+    lead_frames,
+    summarize,
+    window_start,
+)
 from slipguard.predictor.evaluation.plan import (
     FORMAT,
     META,
@@ -189,7 +195,7 @@ def run_fit(
         scores = slip_scores(**counts)
         if model is None:
             scores.update(precision=math.nan, recall=math.nan, f1=math.nan, accuracy=math.nan)
-        lead = _leads(cache, spec.feature, model, obj) if model is not None else {}
+        lead = _leads(cache, spec.feature, spec.tau, model, obj) if model is not None else {}
         rows.append(
             {
                 **asdict(spec),
@@ -217,18 +223,20 @@ def run_fit(
     )
 
 
-def _leads(cache: FeatureCache, feature: str, model: Any, obj: str) -> dict[str, Any]:
-    """Lead-time summary of `model` over the object's test trials that have a slip onset."""
+def _leads(cache: FeatureCache, feature: str, tau: int, model: Any, obj: str) -> dict[str, Any]:
+    """Lead-time summary of `model` (horizon `tau`) over the object's test trials whose slip
+    onset follows static contact (an onset at the first contact frames, a slide on touching
+    down, gives a tactile model nothing to announce it from)."""
     leads, approaches = [], []
     for t, rows, truth in zip(cache.trials, cache.rows(feature), cache.truth(), strict=True):
         if t.meta["object"] != obj or t.meta["split"] != "test":
             continue
         onset = slip_onset(truth)
-        if onset is None:
+        if onset is None or approach_start(truth, onset) == onset:
             continue
         said = (model.predict(rows) == 1) & (truth != LABEL_NO_CONTACT)
-        leads.append(lead_frames(said, truth, onset))
-        approaches.append(onset - approach_start(truth, onset))
+        leads.append(lead_frames(said, truth, onset, tau))
+        approaches.append(onset - window_start(truth, onset, tau))
     return summarize(leads, approaches).as_dict() | {
         "leads": [NEVER if x is None else x for x in leads],
         "approaches": approaches,
@@ -363,7 +371,9 @@ def write_csv(path: Path, records: Sequence[dict[str, Any]]) -> None:
 def label_counts(trials: Sequence[Trial]) -> dict[str, int]:
     """Slip frames in contact under every label scheme that applies to `trials`."""
     simulated = all(np.isfinite(t.slip_speed).any() for t in trials)
-    schemes = [s for s in LABEL_SCHEMES if simulated or s != "sliding"]
+    oriented = all(np.isfinite(t.tip_orientation).any() for t in trials)
+    schemes = [s for s in LABEL_SCHEMES if (simulated or s != "sliding")
+               and (oriented or s != "tangential")]  # fmt: skip
     return {s: int(sum((trial_labels(t, s) == 1).sum() for t in trials)) for s in schemes}
 
 
@@ -402,6 +412,10 @@ def evaluate(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     trials = relabel(select_trials(trials, config), config.labels)
+    held = stored_scheme(trials)  # compare only with the schemes the trials are not labelled by
+    config = msgspec.structs.replace(
+        config, compare_labels=[s for s in config.compare_labels if s != held]
+    )
     objects = dataset_objects(trials)
     fingerprint = dataset_fingerprint(trials)
     meta = _read_meta(out) or {"format": FORMAT, "fingerprint": fingerprint, "runs": []}
