@@ -95,6 +95,9 @@ PRESS_LIMIT_N = 10.0
 # not change which objects stay).
 STABILIZATION_DELTA_M_S = 0.02
 
+# Collection (§3.2): frames the tared Pdc must stay in its target band before the survey starts
+SETTLE_FRAMES = 15
+
 # Sliding labels: the skin slides over the object faster than the paper's per-frame threshold
 # read as a speed (5 mm/s). Measured on a quick collection, the simulated sliding speed is
 # bimodal: frames of the slip procedure slide at cm/s, static ones under 1 mm/s, and a 1 mm/s

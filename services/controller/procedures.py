@@ -19,6 +19,7 @@ import numpy as np
 from slipguard.constants import (
     FRAME_HZ,
     P_THRESH_COUNTS,
+    SETTLE_FRAMES,
     STATIC_HOLD_S,
     SURVEY_SPEED_MAX,
     X_ELECTRODES,
@@ -47,7 +48,7 @@ class ProcedurePlan:
     survey_angle: float = 0.0  # rad, direction in the tangent plane at survey start
     survey_s: float = 0.8  # duration of the tangential motion (slip trial)
     rest_frames: int = 20  # no-contact frames averaged into the baseline
-    settle_frames: int = 15  # frames within tolerance before the survey starts
+    settle_frames: int = SETTLE_FRAMES  # frames within tolerance before the survey starts
     settle_tolerance: float = 0.25  # fraction of the target pressure
     approach_timeout_s: float = 2.5
     retreat_speed: float = 0.04  # m/s

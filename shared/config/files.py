@@ -16,6 +16,7 @@ from slipguard.constants import (
     NOVEL_OBJECT,
     OBJECTS,
     P_THRESH_COUNTS,
+    SETTLE_FRAMES,
     SLIP_SPEED_THRESH_M_S,
     TARGET_PDC,
     TRIALS_PER_PRESSURE,
@@ -43,6 +44,9 @@ class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     slip_speed_thresh: Annotated[float, Meta(ge=0)] = SLIP_SPEED_THRESH_M_S  # m/s (sliding)
     tilt_deg: Annotated[float, Meta(ge=0, le=45)] = 15.0  # range of the two random rotations
     survey_speed_min: Annotated[float, Meta(ge=0, le=0.05)] = 0.01  # m/s; the max is 0.05
+    # The survey starts after SETTLE_FRAMES..settle_frames_max frames in the target band
+    # (uniform per trial); the default, a fixed SETTLE_FRAMES, lets a model time the onset
+    settle_frames_max: Annotated[int, Meta(ge=SETTLE_FRAMES)] = SETTLE_FRAMES
 
     def __post_init__(self) -> None:
         known = set(OBJECTS) | {NOVEL_OBJECT}

@@ -10,6 +10,7 @@ byte-identical dataset.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections import Counter
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from slipguard.constants import (
     LABEL_NO_CONTACT,
     LABEL_SLIP,
     LABEL_STATIC,
+    SETTLE_FRAMES,
     SURVEY_SPEED_MAX,
     TIP_RADIUS_M,
     X_ELECTRODES,
@@ -117,6 +119,9 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
         survey_angle=float(rng.uniform(0.0, 2 * np.pi)),
     )
     offset = rng.uniform(-0.004, 0.004, size=2)
+    if config.settle_frames_max > SETTLE_FRAMES:  # drawn last: the default draws nothing more
+        settle = int(rng.integers(SETTLE_FRAMES, config.settle_frames_max + 1))
+        plan = dataclasses.replace(plan, settle_frames=settle)
     procedure = CollectionProcedure(plan)
     sensor = BioTacModel(seed=seed, noise_seed=tseed)
     rows, tips, turns, slip_speed, normal_force = [], [], [], [], []
@@ -158,6 +163,7 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
         "survey_speed": plan.survey_speed,
         "survey_angle": plan.survey_angle,
         "rotations_deg": [float(r) for r in rolls],
+        "settle_frames": plan.settle_frames,
         "reached_target": bool(procedure.reached_target),
     }
     u16 = raw.round().astype(np.uint16)

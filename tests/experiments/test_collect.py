@@ -124,3 +124,30 @@ def test_import_real_writes_a_loadable_dataset(tmp_path, real_root):
     trials = load_dataset(tmp_path / "real")
     sources = {t.meta["source"] for t in trials}
     assert sources == {"penn-haptics", "biotac-slide"} and len(trials) == 90
+
+
+def test_a_random_settle_moves_the_slip_onset_after_the_press():
+    """With settle_frames_max the survey starts a random number of frames after the press
+    settles, so the onset's distance from the press is no schedule a model could count."""
+    import msgspec
+
+    from slipguard.config.files import QUICK_COLLECT
+    from slipguard.constants import SETTLE_FRAMES
+    from slipguard.experiments.collect import collect_trial, plan_trials
+    from slipguard.predictor.evaluation.lead import approach_start
+    from slipguard.tactile.labels import slip_onset
+
+    spec = next(s for s in plan_trials(QUICK_COLLECT, 0) if s.procedure == "slip")
+    fixed = collect_trial(spec, 0, QUICK_COLLECT)
+    assert fixed.meta["settle_frames"] == SETTLE_FRAMES
+    wide = msgspec.structs.replace(QUICK_COLLECT, settle_frames_max=60)
+    approaches = {}
+    for seed in range(4):
+        t = collect_trial(spec, seed, wide)
+        onset = slip_onset(t.label)
+        approaches[t.meta["settle_frames"]] = onset - approach_start(t.label, onset)
+    assert all(SETTLE_FRAMES <= k <= 60 for k in approaches) and len(approaches) >= 3
+    settles, lengths = np.array(sorted(approaches)), np.array([approaches[k] for k in
+                                                               sorted(approaches)])  # fmt: skip
+    assert np.all(np.diff(lengths) > 0)  # a longer settle, a longer static approach
+    assert np.ptp(lengths - settles) <= 3  # the approach is the settle plus the press's tail
