@@ -35,6 +35,7 @@ from scipy import stats
 
 from slipguard.constants import FRAME_DT, HORIZONS_FRAMES, OBJECTS
 from slipguard.errors import UserError
+from slipguard.tactile.labels import runs
 
 FEATURES = ("single", "delta", "complex", "complex_delta", "spectral")  # of the campaigns
 FEATURE_LABELS = {
@@ -331,9 +332,8 @@ def exit_timing(modes: Sequence[str], slide_onset: int) -> ExitTiming:
 
 def slip_bursts(slip: np.ndarray) -> list[int]:
     """Lengths (frames) of the runs of slip said, the first detection's run first."""
-    said = np.concatenate([[False], np.asarray(slip, bool), [False]])
-    edges = np.flatnonzero(np.diff(said.astype(np.int8)))
-    return (edges[1::2] - edges[::2]).tolist()
+    starts, ends = runs(slip)
+    return (ends - starts).tolist()
 
 
 def first_engaged(trace: Mapping[str, Any]) -> int | None:

@@ -202,10 +202,15 @@ def stored_scheme(trials: Sequence[Any]) -> str:
     return schemes.pop() if len(schemes) == 1 else "mixed"
 
 
+def runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (exclusive) frames of the runs of True in a boolean series."""
+    padded = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return edges[::2], edges[1::2]
+
+
 def slip_onset(label: np.ndarray, min_frames: int = ONSET_MIN_FRAMES) -> int | None:
     """The first frame of the first run of at least `min_frames` slip frames (None: none)."""
-    slip = np.concatenate([[False], np.asarray(label) == LABEL_SLIP, [False]])
-    edges = np.flatnonzero(np.diff(slip.astype(np.int8)))
-    starts, ends = edges[::2], edges[1::2]
+    starts, ends = runs(np.asarray(label) == LABEL_SLIP)
     long = np.flatnonzero(ends - starts >= min_frames)
     return int(starts[long[0]]) if len(long) else None
