@@ -157,14 +157,19 @@ def test_the_secure_override_gives_each_service_its_identity_and_the_router_the_
 
     secure = yaml.safe_load((COMPOSE / "docker-compose.secure.yml").read_text())["services"]
     assert secure["router"]["command"] == ["-c", "/etc/slipguard/secure/router.json5"]
-    assert "./secure:/etc/slipguard/secure:ro" in secure["router"]["volumes"]
     for name in SERVICES:
         cmd = secure[name]["command"]
         assert cmd[cmd.index("--zenoh-config") + 1] == f"/etc/slipguard/secure/{name}.json5"
-        assert "./secure:/etc/slipguard/secure:ro" in secure[name]["volumes"]
     at = "/etc/slipguard/secure"
     files = init_secure(tmp_path, "slipguard/sim", "tls/router:7447", listen="tls/[::]:7447",
                         seen_at=at)  # fmt: skip
+    for name in ("router", *SERVICES):
+        # exactly its config and the files that config names: no CA key, no other identity
+        text = files[name].read_text()
+        named = {f"{at}/{f.name}" for f in tmp_path.iterdir() if f"{at}/{f.name}" in text}
+        mounted = _secure_mounts(secure[name]["volumes"], at)
+        assert mounted == named | {f"{at}/{files[name].name}"}, name
+        assert all((tmp_path / Path(target).name).is_file() for target in mounted)
     assert json5(files["router"], "listen/endpoints") == ["tls/[::]:7447"]
     assert json5(files["router"], "transport/auth/usrpwd/dictionary_file") == f"{at}/users.txt"
     assert json5(files["router"], "transport/link/tls/listen_certificate") == f"{at}/router.pem"
@@ -173,3 +178,14 @@ def test_the_secure_override_gives_each_service_its_identity_and_the_router_the_
         assert json5(files[name], "connect/endpoints") == ["tls/router:7447"]
         assert json5(files[name], "transport/link/tls/connect_certificate") == f"{at}/{name}.pem"
         assert json5(files[name], "transport/auth/usrpwd/user") == name
+
+
+def _secure_mounts(volumes: list[str], at: str) -> set[str]:
+    """Container paths under `at` bound from ./secure/<same name> (read-only)."""
+    out = set()
+    for v in volumes:
+        host, target, mode = v.split(":")
+        if target.startswith(at):
+            assert mode == "ro" and host == f"./secure/{Path(target).name}", v
+            out.add(target)
+    return out

@@ -340,12 +340,17 @@ class Launcher:
 
     def supervise(self) -> int | None:
         """Until a stop is asked (None) or a child exits once more than it may be restarted
-        (its exit code); a service that dies is restarted (the router never: every link goes
-        through it), at most `restarts_max` times. Reports token loss and return."""
+        (its exit code); a service that dies (a non-zero code or a signal) is restarted (the
+        router never: every link goes through it), at most `restarts_max` times. One that exits
+        0 was stopped on purpose (SIGTERM, its own end) and stops the stack. Reports token loss
+        and return."""
         while not self.stop_requested:
             if exited := self._exited():
                 name, rc = exited
                 done = self.restarts.get(name, 0)
+                if rc == 0:
+                    self.say(f"{name} stopped (code 0: a deliberate stop); stopping the stack")
+                    return rc
                 if name == ROUTER_NAME and self.plan.router or done >= self.restarts_max:
                     self.say(f"{name} exited with code {rc}; stopping the stack")
                     return rc

@@ -259,6 +259,21 @@ def test_a_service_killed_while_running_is_restarted_and_rejoins_until_its_limit
     assert all(gone(pid) for pid in up.child_pids().values())
 
 
+def test_a_service_stopped_on_purpose_is_not_restarted_and_the_stack_stops_cleanly(tmp_path):
+    stack = write_stack(tmp_path / "stack.toml", heartbeat_rows(["hb1", "hb2"]))
+    up = Up("--stack", str(stack), "--rig", "t", "--restarts", "3")
+    try:
+        up.wait_for(r"ready: ")
+        os.kill(up.child_pids()["hb2"], signal.SIGTERM)  # a clean stop: the service exits 0
+        rc = up.wait()
+    finally:
+        up.finish(signal.SIGINT)
+    text = "\n".join(up.lines)
+    assert "hb2 stopped (code 0: a deliberate stop); stopping the stack" in text
+    assert "restarting it" not in text and rc == 0, text
+    assert all(gone(pid) for pid in up.child_pids().values())
+
+
 def test_a_service_that_dies_at_start_is_named_and_the_rest_are_stopped(tmp_path):
     rows = heartbeat_rows(["hb1"]) + [
         "[[service]]",
