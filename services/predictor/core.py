@@ -6,7 +6,8 @@ predictions say `contact=False`, `slip=False`, probability 0, whatever the model
 Models are swapped and rolled back between two frames (the shell calls `swap` from the same
 loop that calls `on_frame`), so no frame is missed or answered twice. A candidate model is
 validated by `SlipModel` before it replaces anything (card, sha256, the ONNX guard, input
-size, a finite test inference); a refused one leaves the served set as it was. Memory is
+size, a finite test inference; the signature and the lab's check set when configured); a
+refused one leaves the served set as it was. Memory is
 bounded: at most MAX_SERVED models are served and MAX_HISTORY earlier versions of each kept
 for rollback (the oldest is forgotten); `remove` stops serving a model.
 """
@@ -18,6 +19,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from slipguard.constants import P_THRESH_COUNTS, X_PDC
 from slipguard.messages import BioTacFrame, ModelSwap, SensorBaseline, SlipPrediction
+from slipguard.predictor.check_set import CheckSet
 from slipguard.predictor.models import ModelCard, RegistryError, decode_card
 from slipguard.predictor.runtime import SlipModel, StreamingPredictor
 from slipguard.predictor.signing import check_signed
@@ -30,8 +32,14 @@ MAX_HISTORY = 3  # earlier versions kept per model for rollback
 class PredictorCore:
     """Tares frames with the sensor's baseline and runs every served model on each frame."""
 
-    def __init__(self, models: list[SlipModel], trusted: Ed25519PublicKey | None = None) -> None:
+    def __init__(
+        self,
+        models: list[SlipModel],
+        trusted: Ed25519PublicKey | None = None,
+        check: CheckSet | None = None,
+    ) -> None:
         self.trusted = trusted  # a swap must be signed by this key (None: no signing required)
+        self.check = check  # a swap must score on these trials (None: no check)
         self.serve_only(models)
         self.baseline: np.ndarray | None = None
         self.run = 0  # the baseline's trial attempt, carried by every prediction
@@ -103,9 +111,12 @@ class PredictorCore:
         source = f"swap {card.name}"
         check_signed(card, signature, self.trusted, source)
         if isolate:
-            validate_in_child(ModelSwap(card=card_bytes, onnx=onnx_bytes), source)
-        return SlipModel(card, onnx_bytes, source=source, signature=signature,
-                         trusted=self.trusted)  # fmt: skip
+            validate_in_child(ModelSwap(card=card_bytes, onnx=onnx_bytes), source, self.check)
+        model = SlipModel(card, onnx_bytes, source=source, signature=signature,
+                          trusted=self.trusted)  # fmt: skip
+        if self.check is not None and not isolate:
+            self.check.check(model)
+        return model
 
     def install(self, model: SlipModel) -> ModelCard:
         """Serve a prepared model under its name, between two frames (in the loop)."""

@@ -68,6 +68,10 @@ class ModelInputError(ModelError):
     """The ONNX input does not match the card's feature size."""
 
 
+class ModelQualityError(ModelError):
+    """A swapped model that scores below the bar on the predictor's check set (check_set.py)."""
+
+
 class RegistryError(ModelError):
     """A bad model name, a missing model, or a registry directory that cannot be written."""
 

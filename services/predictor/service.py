@@ -24,6 +24,7 @@ from slipguard.bus.service_main import add_service_parser, run_service, service_
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.stack import StackConfig, inbox_capacity
 from slipguard.messages import BioTacFrame, MessageError, SensorBaseline, TrialSpec, decode
+from slipguard.predictor.check_set import CheckSet
 from slipguard.predictor.core import PredictorCore
 from slipguard.predictor.model_service import ModelService
 from slipguard.predictor.runtime import load_registry
@@ -43,7 +44,8 @@ class PredictorService:
         self.trusted = load_public_key(Path(c.trusted_key)) if c.trusted_key else None
         models = [] if self.per_trial else load_registry(self.registry, c.models or None,
                                                          self.trusted)  # fmt: skip
-        self.core = PredictorCore(models, self.trusted)
+        check = CheckSet(Path(c.check_set), c.check_min_f1) if c.check_set else None
+        self.core = PredictorCore(models, self.trusted, check)
         log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
         keys = shell.keys
         self.realtime = config.clock == "realtime"

@@ -2,8 +2,9 @@
 does (a crash in onnxruntime, a self-test that never ends), the serving process only waits for
 a verdict off its loop, and the child is killed at VALIDATE_LIMIT_S.
 
-`python -m slipguard.predictor.validate` reads a ModelSwap from stdin, builds the SlipModel
-(guard, session, self-test) and exits 0, or prints `<ErrorClass>: <message>` and exits 1.
+`python -m slipguard.predictor.validate SOURCE [CHECK_SET MIN_F1]` reads a ModelSwap from stdin,
+builds the SlipModel (guard, session, self-test), scores it on the check set when one is given
+(check_set.py) and exits 0, or prints `<ErrorClass>: <message>` and exits 1.
 """
 
 from __future__ import annotations
@@ -12,14 +13,17 @@ import ctypes
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 from slipguard.messages import ModelSwap, decode, encode
 from slipguard.predictor import models
+from slipguard.predictor.check_set import CheckSet
 
 VALIDATE_LIMIT_S = 120.0  # the child's import, load and self-test (a busy machine: tens of s)
 _ERRORS = {cls.__name__: cls for cls in (models.ModelError, models.ModelCardError,
                                          models.ModelIntegrityError, models.ModelFormatError,
-                                         models.ModelInputError, models.RegistryError)}  # fmt: skip
+                                         models.ModelInputError, models.RegistryError,
+                                         models.ModelQualityError)}  # fmt: skip
 
 
 def _die_with_parent() -> None:
@@ -28,11 +32,17 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
-def validate_in_child(swap: ModelSwap, source: str, limit_s: float = VALIDATE_LIMIT_S) -> None:
-    """Load `swap` once in a child process; the child's one-line error re-raised here (its
-    class when it is a model error), or ModelFormatError when it crashed or ran past `limit_s`."""
+def validate_in_child(
+    swap: ModelSwap, source: str, check: CheckSet | None = None, limit_s: float = VALIDATE_LIMIT_S
+) -> None:
+    """Load `swap` once in a child process (and score it on `check`); the child's one-line error
+    re-raised here (its class when it is a model error), or ModelFormatError when it crashed or
+    ran past `limit_s`."""
+    argv = [sys.executable, "-m", "slipguard.predictor.validate", source]
+    if check is not None:
+        argv += [str(check.root), repr(check.min_f1)]
     try:
-        done = subprocess.run([sys.executable, "-m", "slipguard.predictor.validate", source],
+        done = subprocess.run(argv,
                               input=encode(swap), capture_output=True, timeout=limit_s,
                               preexec_fn=_die_with_parent)  # fmt: skip
     except subprocess.TimeoutExpired:
@@ -58,7 +68,9 @@ def main() -> int:
     source = sys.argv[1] if len(sys.argv) > 1 else "swap"
     try:
         swap = decode(ModelSwap, sys.stdin.buffer.read())
-        SlipModel(models.decode_card(swap.card, source), swap.onnx, source)
+        model = SlipModel(models.decode_card(swap.card, source), swap.onnx, source)
+        if len(sys.argv) > 3:
+            CheckSet(Path(sys.argv[2]), float(sys.argv[3])).check(model)
     except Exception as err:
         print(f"{type(err).__name__}: {err}", file=sys.stderr)
         return 1

@@ -70,6 +70,11 @@ class PredictorConfig(_Section, frozen=True, kw_only=True):
     # an Ed25519 public key (PEM, `slipguard models keygen`): serve only models whose card it
     # signed, from the registry and by swap; "" serves unsigned models too
     trusted_key: str = ""
+    # a `slipguard collect` dataset of the lab's own trials: a swapped model is served only if
+    # its F-score there reaches check_min_f1 (predictor/check_set.py); "" checks nothing
+    check_set: str = ""
+    # never saying slip scores 0; always saying slip 2s/(1+s) at slip fraction s (< 0.5 below 1/3)
+    check_min_f1: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.5
 
     def __post_init__(self) -> None:
         if self.serve not in ("all", "trial"):
