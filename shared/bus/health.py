@@ -56,6 +56,9 @@ class Health(_Message, frozen=True, kw_only=True):
     superseded: int = 0  # real time: messages skipped for a newer one (only the newest matters)
     refused: int = 0  # well-formed messages not taken (the arm: another run's, outside its window)
     limited: int = 0  # commands cut by the arm's safety limits
+    # per inbox lane (subscription key or "control"): the most messages it held at once, so a
+    # lane near its bound (issue 14: lockstep keeps one frame in flight) shows before it drops
+    queued_peak: dict[str, int] = msgspec.field(default_factory=dict)
 
 
 _FIELDS = KeyCounters.__struct_fields__

@@ -25,6 +25,7 @@ class Lane:
     evict: Callable[[Any], None] | None = None
     items: deque = field(default_factory=deque)
     latest: bool = False  # keep only the newest item: an evicted one was superseded, not lost
+    peak: int = 0  # the most items it held at once (health: lockstep's one-in-flight, measured)
 
 
 class Inbox:
@@ -59,6 +60,7 @@ class Inbox:
                 evicted = lane.items.popleft()[1]
             self._n += 1
             lane.items.append((self._n, item))
+            lane.peak = max(lane.peak, len(lane.items))
             self._cond.notify()
         if evicted is not None:
             self._on_drop(lane, evicted)
@@ -80,6 +82,11 @@ class Inbox:
         with self._cond:
             lanes = self._lanes if lane is None else [lane]
             return sum(len(la.items) for la in lanes)
+
+    def peaks(self) -> dict[str, int]:
+        """The most items each lane held at once so far, by lane key."""
+        with self._cond:
+            return {lane.key: lane.peak for lane in self._lanes}
 
     def wake(self) -> None:
         with self._cond:

@@ -509,6 +509,7 @@ class ServiceShell:
             keys=keys,
             last_error=self.counters.last_error[:300],
             state=dict(self.state),
+            queued_peak=self._inbox.peaks(),
             **totals,
         )
 

@@ -31,9 +31,10 @@ LOCKSTEP_INBOX = 4096  # lockstep: a bound no trial reaches (issue 14: never unb
 
 
 def inbox_capacity(clock: str) -> int:
-    """Per-subscription inbox bound. Lockstep: far above what a lane ever holds (one frame is
-    in flight), so only a flood fills it; it then evicts its oldest (counted `dropped`) and
-    the trial aborts on its timeout instead of memory growing. Real time: REALTIME_INBOX."""
+    """Per-subscription inbox bound. Lockstep: far above what a lane ever holds (the protocol
+    keeps one frame in flight: its backpressure; health's `queued_peak` shows it), so only a
+    flood fills it; it then evicts its oldest (counted `dropped`) and the trial aborts on its
+    timeout instead of memory growing. Real time: REALTIME_INBOX."""
     return LOCKSTEP_INBOX if clock == "lockstep" else REALTIME_INBOX
 
 

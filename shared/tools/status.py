@@ -39,7 +39,7 @@ def health_rows(session: zenoh.Session, keys: Keys, timeout: float) -> list[tupl
 
 
 COLUMNS = ("service", "pid", "mode", "up_s", "recv", "rej", "pub", "late", "drop", "sup", "err")
-COLUMNS += ("p50_ms", "p99_ms")
+COLUMNS += ("peak", "p50_ms", "p99_ms")  # peak: the deepest inbox lane so far (messages)
 
 
 def format_status(rows: list[tuple[str, object]], *, per_key: bool = False) -> str:
@@ -51,6 +51,7 @@ def format_status(rows: list[tuple[str, object]], *, per_key: bool = False) -> s
             table.append((
                 name, str(h.pid), h.mode, f"{h.uptime_s:.0f}", str(h.received), str(h.rejected),
                 str(h.published), str(h.late), str(h.dropped), str(h.superseded), str(h.errors),
+                str(max(h.queued_peak.values(), default=0)),
                 f"{h.latency_p50_ms:.2f}", f"{h.latency_p99_ms:.2f}",
             ))  # fmt: skip
             if per_key:

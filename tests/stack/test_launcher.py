@@ -180,6 +180,7 @@ def test_status_table_shows_counters_and_missing_health():
         received=10, rejected=2, published=5, late=1, dropped=0, errors=0, latency_n=10,
         latency_p50_ms=0.25, latency_p90_ms=0.5, latency_p99_ms=1.5, superseded=7,
         keys={"k": KeyCounters(received=10, rejected=2, superseded=7)},
+        queued_peak={"control": 1, "k": 3},
     )  # fmt: skip
     text = format_status([("sensor", h), ("arm", "no health reply")], per_key=True)
     header, sensor, arm, *notes = text.splitlines()
@@ -196,6 +197,7 @@ def test_status_table_shows_counters_and_missing_health():
         "0",
         "7",
         "0",
+        "3",
         "0.25",
         "1.50",
     ]

@@ -19,6 +19,7 @@ from slipguard.predictor.training.export import ModelJob, TrainingData, export_f
 from slipguard.stack.driver import TrialError
 from slipguard.stack.runner import run_trial
 from slipguard.tactile.features import make_feature
+from slipguard.tools.status import health_rows
 from slipguard.trials import partner_trial, plane_trial
 
 pytestmark = pytest.mark.stack
@@ -69,7 +70,17 @@ def test_lockstep_stack_equals_the_in_process_trial(models, router, scenario):
         result = stack.driver.run(spec)
         got = stack.driver.trace  # what the four streams carried
         kept = stack.driver.fetch_trace()  # what the controller kept (campaigns record so)
+        rows = dict(health_rows(stack.session, stack.keys, 30.0))
     assert same_result(result, want.result)
+    # lockstep's backpressure is its protocol: nobody sends frame t+1 before the step that
+    # answers frame t, so a lane holds at most two frames' messages (a prediction per model),
+    # never near its 4096 bound (measured: 4, one frame's, with 4 models)
+    n_models = len({p.model for p in want.predictions})
+    peaks = {n: h.queued_peak for n, h in rows.items()}
+    assert set(peaks) >= {"sensor", "predictor", "controller", "arm"}, peaks
+    assert all(peaks.values()) and max(v for p in peaks.values() for v in p.values()) <= 2 * max(
+        n_models, 2
+    ), peaks
     assert_same_trial(got, want)
     kept.result = result
     assert_same_trial(kept, want)
