@@ -3,9 +3,10 @@
 Real processes on loopback zenoh (tests/stack/stackutil.py). A SIGKILLed predictor must put the
 controller in its safe mode (hold still) in real time, for a stated cause (the time it takes is
 printed: a busy machine sets it, not the code), and keep the lockstep loop going; a restarted
-one (same command line) takes the loop back. Random and truncated payloads on every subscribed
-key and queryable are rejected, counted and answered with reply_err; no service dies and a
-normal trial still runs afterwards.
+one (same command line) takes the loop back. A killed controller or sensor does not rejoin: the
+arm ends the trial with the reason the driver reports. Random and truncated payloads on every
+subscribed key and queryable are rejected, counted and answered with reply_err; no service dies
+and a normal trial still runs afterwards.
 """
 
 from __future__ import annotations
@@ -563,3 +564,28 @@ def test_forged_commands_are_refused_by_the_arm_and_the_trial_runs_as_without_th
         assert (attacked.end, attacked.dropped, attacked.frames) == (
             clean.end, clean.dropped, clean.frames)  # fmt: skip
         assert attacked_arm == clean_arm
+
+
+# --- a killed controller or sensor: the trial is aborted with a reason the driver reports ------
+@pytest.mark.parametrize("victim", ["controller", "sensor"])
+def test_a_killed_controller_or_sensor_ends_the_realtime_trial_with_a_stated_reason(
+    registry: Path, victim: str
+) -> None:
+    """Neither rejoins a running trial (docs/security.md): the arm stops and says why."""
+    spec = plane_trial(0, "box", FOLLOWED, seed=1, trial_max_s=60, no_slip_end_s=60,
+                       max_frames=6000)  # fmt: skip
+    with running_stack(registry, "realtime") as stack:
+        rec = Recorder(stack.session, stack.keys)
+        thread, out = run_in_background(stack, spec)
+        try:
+            rec.wait_for("command in contact",
+                         lambda: rec.first_cmd(0, lambda c: c.mode in RESUMED_MODES))  # fmt: skip
+            proc = stack.launcher.procs.pop(victim)  # the launcher expects no code from it
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(timeout=10.0)
+            result = trial_outcome(thread, out, 3 * WAIT_S)
+        finally:
+            rec.close()
+    print(f"\nkilled {victim}: the trial ended {result.end!r} at frame {result.frames}")
+    # a dead sensor starves the controller too: in both cases the arm's command watchdog ends it
+    assert result.trial == spec.trial and result.end.startswith("aborted: no command taken"), result
