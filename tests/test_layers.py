@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SERVICES = ("sensor", "predictor", "controller", "arm")
 BASE = ("constants", "geometry", "errors", "markdown", "messages", "pool", "skin_mechanics")
 BASE += ("trials",)
-BASE += ("bus", "config", "tactile", "data")  # packages
+BASE += ("bus", "config", "tactile", "data", "ros2")  # packages
 COMPOSITION = ("stack", "experiments", "tools", "cli", "testing")
 
 

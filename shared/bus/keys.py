@@ -90,6 +90,14 @@ class Keys:
         """Task-space velocity commands for the arm (VelocityCommand)."""
         return self._k("controller", check_chunk("finger", finger), "cmd")
 
+    def bridge_frame(self, finger: str) -> str:
+        """BioTac frames of one finger from a ROS 2 driver, through the bridge (BioTacFrame)."""
+        return self._k("bridge", check_chunk("finger", finger), "frame")
+
+    def bridge_arm_state(self) -> str:
+        """The arm's pose from a ROS 2 pose topic, through the bridge (ArmState)."""
+        return self._k("bridge", "arm", "state")
+
     def models(self, name: str | None = None) -> str:
         """The predictor's model registry queryable, or one model in it."""
         if name is None:
@@ -147,6 +155,8 @@ STREAM_TYPES: tuple[tuple[str, str], ...] = (
     ("arm/result", "TrialResult"),
     ("predictor/*/slip/*", "SlipPrediction"),
     ("controller/*/cmd", "VelocityCommand"),
+    ("bridge/arm/state", "ArmState"),
+    ("bridge/*/frame", "BioTacFrame"),
     ("*/health", "Health"),
 )
 

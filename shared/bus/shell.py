@@ -281,17 +281,70 @@ class ServiceShell:
         key = item[1] if isinstance(item, tuple) and item[1] in routes else lane.key
         self.counters.add(key, "superseded" if lane.latest else "dropped")
 
-    def _listen(self, key_expr: str, lane: Lane) -> None:
+    def subscribe_raw(
+        self,
+        key: str,
+        handler: Callable[[str, bytes, bytes | None], None],
+        *,
+        capacity: int | None = 64,
+        latest: bool = False,
+    ) -> None:
+        """Samples of a foreign format on `key` (ROS 2's CDR), undecoded: `handler(concrete,
+        payload, attachment)` in the loop. The handler decodes; a ValueError it raises is the
+        payload's refusal (counted `rejected`), anything else counts `errors`."""
+
+        def deliver(item: tuple[int, str, bytes, bytes | None]) -> None:
+            received_ns, concrete, payload, attachment = item
+            try:
+                handler(concrete, payload, attachment)
+            except ValueError as err:
+                self.counters.add(key, "rejected")
+                self.counters.last_error = f"{concrete}: {err}"
+                self._warn(key, "rejected", f"rejected payload on {concrete}: {err}")
+                return
+            except Exception as err:
+                self.counters.add(key, "errors")
+                self.counters.last_error = f"{key}: {type(err).__name__}: {err}"
+                self._warn(key, "error", f"handler for {key} raised {type(err).__name__}: {err}")
+                return
+            self.counters.add(key, "received")
+            self.counters.latency(time.perf_counter_ns() - received_ns)
+
+        lane = self._inbox.lane(key, capacity, deliver, latest=latest)
+        self._listen(key, lane, attachments=True)
+
+    def publish_raw(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
+        """Put bytes of a foreign format (ROS 2's CDR) on `key`, with a zenoh attachment."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            with self._pub_lock:
+                pub = self._publishers.get(key)
+                if pub is None:
+                    pub = self.session.declare_publisher(
+                        key, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+                    )
+                    self._publishers[key] = pub
+        pub.put(payload, attachment=attachment)
+        self.counters.add(key, "published")
+
+    def declare_token(self, key: str) -> None:
+        """Hold a liveliness token on `key` until the shell closes (a ROS 2 graph entity)."""
+        self._entities.append(self.session.liveliness().declare_token(key))
+
+    def _listen(self, key_expr: str, lane: Lane, *, attachments: bool = False) -> None:
         """One zenoh subscriber whose callback only copies into `lane`. It runs on zenoh's
         network thread itself (indirect=False): zenoh-python's default hands every sample to a
         Python helper thread first, one more thread wake-up per message."""
         push = self._inbox.push
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.PUT:
-                push(
-                    lane, (time.perf_counter_ns(), str(sample.key_expr), sample.payload.to_bytes())
-                )
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            item = (time.perf_counter_ns(), str(sample.key_expr), sample.payload.to_bytes())
+            if attachments:
+                att = sample.attachment
+                item += (None if att is None else att.to_bytes(),)
+            push(lane, item)
 
         handler = zenoh.handlers.Callback(on_sample, indirect=False)
         self._entities.append(self.session.declare_subscriber(key_expr, handler))

@@ -41,6 +41,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "controller": ("slipguard.controller.service",
                    "run the eq. (11) grip stabilizer as a service, with its watchdog"),
     "arm": ("slipguard.arm.service", "run the simulated PA-10 arm (pybullet) as a service"),
+    "ros2-bridge": ("slipguard.ros2.service",
+                    "bridge a ROS 2 graph on rmw_zenoh (BioTacHand in, TwistStamped out) and "
+                    "the bus"),
     "models": ("slipguard.tools.models",
                "list, inspect, hot-swap, roll back or remove the predictor's served models"),
     "secure": ("slipguard.bus.secure",

@@ -110,6 +110,20 @@ class ArmConfig(_Section, frozen=True, kw_only=True):
     command_lost_s: Annotated[float, Meta(gt=0.0)] = 2.0
 
 
+class BridgeConfig(_Section, frozen=True, kw_only=True):
+    """`slipguard ros2-bridge`: the ROS 2 topics (rmw_zenoh) it maps onto the slipguard bus."""
+
+    domain_id: Annotated[int, Meta(ge=0, le=232)] = 0  # ROS_DOMAIN_ID
+    namespace: str = ""  # the ROS 2 namespace of its node and relative topics
+    node: str = "slipguard_bridge"  # its node name in `ros2 node list`
+    biotac_topic: str = "biotac_pub"  # biotac_sensors/BioTacHand in (the Penn driver's name)
+    twist_topic: str = "servo_node/delta_twist_cmds"  # geometry_msgs/TwistStamped out (Servo)
+    twist_frame: str = "base_link"  # header.frame_id of the twists (the command's world frame)
+    pose_topic: str = "ee_pose"  # geometry_msgs/PoseStamped in ("" = none)
+    # the finger of each BioTacData.bt_position (0, 1, ...): the chunk of its frame key
+    positions: list[str] = msgspec.field(default_factory=lambda: [DEFAULT_FINGER])
+
+
 class StackConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
     """Every service's section and the stack's clock."""
 
@@ -118,6 +132,7 @@ class StackConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_on
     predictor: PredictorConfig = msgspec.field(default_factory=PredictorConfig)
     controller: ControllerConfig = msgspec.field(default_factory=ControllerConfig)
     arm: ArmConfig = msgspec.field(default_factory=ArmConfig)
+    bridge: BridgeConfig = msgspec.field(default_factory=BridgeConfig)
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
