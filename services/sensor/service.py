@@ -6,7 +6,10 @@ Sources:
 - replay: frames of a dataset trial, the real recordings or an .mcap file, at `rate_hz`
   (100 by default, 0 = as fast as possible), optionally looping; `--replay PATH` alone implies
   it. The replay starts once a frame subscriber is there (frames put to nobody are lost).
-Either way the first `rest_frames` frames are averaged into the rest baseline, published once
+- driver: a lab's FrameDriver class (`driver = "module:Class"`, sensor/hardware.py), read on a
+  thread; ros2: the frames of `slipguard ros2-bridge` (`<prefix>/bridge/<finger>/frame`). Both
+  are checked: late and duplicated frames dropped, skipped seqs counted, stalls reported.
+Every way the first `rest_frames` frames are averaged into the rest baseline, published once
 on `<prefix>/sensor/<finger>/baseline` and answered there as a queryable (a restarted
 predictor asks for it).
 """
@@ -15,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import logging
+import time
+from dataclasses import replace
 from pathlib import Path
 
 import msgspec
@@ -22,10 +27,11 @@ import msgspec
 from slipguard.bus.service_main import add_service_parser, run_service, service_main, stack_config
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.files import ConfigError
-from slipguard.config.stack import LOCKSTEP_INBOX, StackConfig
+from slipguard.config.stack import LOCKSTEP_INBOX, REALTIME_INBOX, SENSOR_SOURCES, StackConfig
 from slipguard.messages import BioTacFrame, ContactState, SensorBaseline, TrialSpec, decode
 from slipguard.sensor.core import RestTare
 from slipguard.sensor.factory import sensor_core
+from slipguard.sensor.hardware import DriverReader, FrameStream, load_driver
 
 log = logging.getLogger("slipguard.sensor")
 REPLAY_BATCH = 50  # frames published per loop pass when replaying as fast as possible
@@ -44,6 +50,7 @@ class SensorService:
         self.run = 0  # the trial attempt (TrialSpec.run) the baseline belongs to
         self.probe = None  # replay: a publisher that tells when a frame subscriber appears
         shell.queryable(self.key_baseline, self.on_baseline_query)
+        self.reader: DriverReader | None = None
         if self.config.source == "sim":
             # every contact is one frame of the stream, in either clock: the features downstream
             # need them all, and a frame costs far less than a period, so a stall drains fast
@@ -51,8 +58,10 @@ class SensorService:
                 keys.arm_contact(), ContactState, self.on_contact, capacity=LOCKSTEP_INBOX
             )
             shell.queryable(keys.trial("sensor"), self.on_trial)
-        else:
+        elif self.config.source == "replay":
             self.start_replay()
+        else:
+            self.start_stream(keys.bridge_frame(finger))
 
     # --- sim ----------------------------------------------------------------------------------
     def on_trial(self, req: QueryRequest) -> TrialSpec:
@@ -89,6 +98,55 @@ class SensorService:
     def on_baseline_query(self, _req: QueryRequest) -> SensorBaseline | None:
         """The current baseline; no reply before the rest frames are in."""
         return self.baseline
+
+    # --- driver, ros2 -------------------------------------------------------------------------
+    def start_stream(self, bridge_key: str) -> None:
+        """Frames of a lab's driver (read on a thread) or of the ROS 2 bridge, checked."""
+        c = self.config
+        self.stream = FrameStream(c.rest_frames, c.stall_ms)
+        if c.source == "ros2":
+            self.shell.subscribe(bridge_key, BioTacFrame, self.on_driver_frame,
+                                 capacity=REALTIME_INBOX)  # fmt: skip
+        else:
+            push = self.shell.feed("driver", self.on_driver_frame, capacity=REALTIME_INBOX)
+            self.reader = DriverReader(load_driver(c.driver, c.driver_options), push)
+        self.shell.every(c.stall_ms / 4e3, self.check_stall, name="driver-stall")
+        self.shell.state["driver"] = "waiting"
+
+    def on_driver_frame(self, frame: BioTacFrame) -> None:
+        before = replace(self.stream.counts)
+        for msg in self.stream.on_frame(frame, time.monotonic_ns()):
+            if isinstance(msg, SensorBaseline):
+                self.publish_baseline(msg)
+            else:
+                self.shell.publish(self.key_frame, msg)
+        counts = self.stream.counts
+        if counts.late > before.late:
+            self.shell.count_late(self.key_frame)
+        if counts.lost > before.lost:
+            self.shell.counters.add(self.key_frame, "dropped", counts.lost - before.lost)
+            log.warning("driver skipped %d frame(s) before seq %d", counts.lost - before.lost,
+                        frame.seq)  # fmt: skip
+        self._show_stream()
+
+    def check_stall(self) -> None:
+        was = self.stream.stalled
+        if self.stream.check(time.monotonic_ns()) and not was:
+            log.warning("driver stalled: no frame for %g ms", self.config.stall_ms)
+        if self.reader is not None and self.reader.error:
+            self.shell.state["driver"] = f"failed: {self.reader.error}"[:200]
+            return
+        self._show_stream()
+
+    def _show_stream(self) -> None:
+        c, state = self.stream.counts, self.shell.state
+        if c.taken:
+            state["driver"] = "stalled" if self.stream.stalled else "streaming"
+        state.update(taken=str(c.taken), late=str(c.late), lost=str(c.lost), stalls=str(c.stalls))
+
+    def close(self) -> None:
+        if self.reader is not None:
+            self.reader.close()
 
     # --- replay -------------------------------------------------------------------------------
     def start_replay(self) -> None:
@@ -162,7 +220,7 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         help="publish BioTac frames: simulated from the arm's contact, or replayed",
         description=__doc__.split("\n\n", 1)[1],
     )
-    p.add_argument("--source", choices=("sim", "replay"), help="frame source (default sim)")
+    p.add_argument("--source", choices=SENSOR_SOURCES, help="frame source (default sim)")
     p.add_argument("--replay", help="replay: dataset dir, real recordings, Penn/slide file, .mcap")
     p.add_argument("--trial", help="replay: dataset trial id (default the first)")
     p.add_argument("--rate", type=float, dest="rate_hz", help="replay Hz (0 = as fast as possible)")

@@ -313,6 +313,21 @@ class ServiceShell:
         lane = self._inbox.lane(key, capacity, deliver, latest=latest)
         self._listen(key, lane, attachments=True)
 
+    def feed(
+        self, key: str, handler: Callable[[Any], None], *, capacity: int = 64
+    ) -> Callable[[Any], None]:
+        """A lane a thread of the service pushes into (a hardware driver's blocking reader):
+        the returned `push(item)` never blocks, `handler(item)` runs in the loop, counted under
+        `key` like a subscription's messages (a full lane evicts its oldest: `dropped`)."""
+
+        def deliver(item: tuple[int, Any]) -> None:
+            self.counters.add(key, "received")
+            self._call(key, handler, item[1])
+            self.counters.latency(time.perf_counter_ns() - item[0])
+
+        lane, push = self._inbox.lane(key, capacity, deliver), self._inbox.push
+        return lambda item: push(lane, (time.perf_counter_ns(), item))
+
     def publish_raw(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         """Put bytes of a foreign format (ROS 2's CDR) on `key`, with a zenoh attachment."""
         pub = self._publishers.get(key)

@@ -13,7 +13,7 @@ it changes, and a service's command-line flags win over its section. Example:
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import msgspec
 from msgspec import Meta
@@ -22,6 +22,7 @@ from slipguard.config.files import load_config
 from slipguard.constants import PRESS_LIMIT_N, REST_FRAMES
 
 CLOCKS = ("lockstep", "realtime")
+SENSOR_SOURCES = ("sim", "replay", "driver", "ros2")
 DEFAULT_FINGER = "index"
 DEFAULT_REGISTRY = "runs/models"
 # Real time: at most this many messages wait per subscription (oldest dropped and counted), so a
@@ -45,19 +46,26 @@ class _Section(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=
 class SensorConfig(_Section, frozen=True, kw_only=True):
     """The sensor service: simulated frames from the arm's contact, or a replay."""
 
-    source: str = "sim"  # "sim" or "replay"
+    source: str = "sim"  # "sim", "replay", "driver" (a lab's FrameDriver) or "ros2" (the bridge)
     replay: str = ""  # dataset directory, real recordings, a Penn/slide file or an .mcap
     trial: str = ""  # which trial of a dataset to replay ("" = the first)
     rate_hz: Annotated[float, Meta(ge=0.0)] = 100.0  # replay pace; 0 = as fast as possible
     loop: bool = False  # replay again from the start when the source ends
     sensor_seed: Annotated[int, Meta(ge=0)] = 0  # the simulated sensor (the dataset's seed)
     rest_frames: Annotated[int, Meta(ge=1)] = REST_FRAMES  # averaged into the rest baseline
+    # source "driver": the lab's FrameDriver class (module:Class, sensor/hardware.py) and the
+    # keyword arguments it is built with
+    driver: str = ""
+    driver_options: dict[str, Any] = msgspec.field(default_factory=dict)
+    stall_ms: Annotated[float, Meta(gt=0.0)] = 100.0  # driver, ros2: no frame this long = stalled
 
     def __post_init__(self) -> None:
-        if self.source not in ("sim", "replay"):
-            raise ValueError(f"sensor source {self.source!r}; expected sim or replay")
+        if self.source not in SENSOR_SOURCES:
+            raise ValueError(f"sensor source {self.source!r}; expected {', '.join(SENSOR_SOURCES)}")
         if self.source == "replay" and not self.replay:
             raise ValueError("sensor source replay needs `replay` (a path)")
+        if self.source == "driver" and not self.driver:
+            raise ValueError("sensor source driver needs `driver` (module:Class)")
 
 
 class PredictorConfig(_Section, frozen=True, kw_only=True):

@@ -14,7 +14,14 @@ from test_ros2_types import FINGERS, biotac_hand
 
 from slipguard.bus import Keys, endpoint, free_ports, zenoh_config
 from slipguard.bus.health import Health
-from slipguard.messages import ArmState, BioTacFrame, VelocityCommand, decode, encode
+from slipguard.messages import (
+    ArmState,
+    BioTacFrame,
+    SensorBaseline,
+    VelocityCommand,
+    decode,
+    encode,
+)
 from slipguard.ros2 import types as t
 from slipguard.ros2.bridge import BridgeCore, gid_of
 from slipguard.ros2.graph import Ros2FormatError, decode_attachment, encode_attachment, topic_key
@@ -179,3 +186,47 @@ def wait_for_tokens(session: zenoh.Session, n: int) -> list[str]:
             return keys
         time.sleep(0.2)
     raise AssertionError("the bridge declared no ROS 2 liveliness tokens")
+
+
+@pytest.mark.stack
+def test_the_sensor_takes_a_ros2_drivers_frames_through_the_bridge():
+    """Router (this test's session) + bridge + `slipguard sensor --source ros2` as clients:
+    a ROS 2 driver's hands become the sensor's frames and its rest baseline."""
+    (port,) = free_ports(1)
+    ep = endpoint(port)
+    keys = Keys.for_rig("ros2s")
+    with zenoh.open(zenoh_config("router", listen=(ep,), connect=())) as session:
+        bus = ["--rig", "ros2s", "--mode", "client", "--connect", ep, "--no-listen"]
+        procs = [subprocess.Popen([sys.executable, "-m", "slipguard", *cmd, *bus],
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                 for cmd in (["ros2-bridge", "--pose-topic", ""],
+                             ["sensor", "--source", "ros2"])]  # fmt: skip
+        try:
+            frames = Collected(session, keys.frame("index"))
+            wait_for_tokens(session, 3)  # the bridge: node, hand in, twist out
+            wait_alive(session, keys.alive("sensor"))
+            hand_key = topic_key(0, "biotac_pub", t.BIOTAC_HAND)
+            one = [FINGERS[0][:1] + (0,) + FINGERS[0][2:]]
+            for i in range(40):
+                session.put(hand_key, hand_bytes(7_000_000_000 + i * 10_000_000, one),
+                            attachment=encode_attachment(i, time.time_ns(), GID))  # fmt: skip
+                time.sleep(0.01)
+            got = [decode(BioTacFrame, p) for p, _ in frames.wait(40)]
+            replies = list(session.get(keys.baseline("index"), timeout=10.0))
+            baseline = decode(SensorBaseline, replies[0].ok.payload.to_bytes())
+        finally:
+            for p in procs:
+                p.terminate()
+            logs = [p.communicate(timeout=30)[0] for p in procs]
+    assert [f.seq for f in got] == list(range(40)) and got[0].serial == "BT-0123"
+    assert baseline.frames == 20 and baseline.values[:19] == [float(v) for v in FINGERS[0][6]]
+    assert all(p.returncode == 0 for p in procs), logs
+
+
+def wait_alive(session: zenoh.Session, key: str) -> None:
+    end = time.monotonic() + WAIT_S
+    while time.monotonic() < end:
+        if any(r.ok is not None for r in session.liveliness().get(key, timeout=2.0)):
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"no liveliness token on {key}")

@@ -1,0 +1,140 @@
+"""Frames from a real BioTac: the adapter a lab writes for its driver, and the stream core that
+checks what any driver delivers (issue 15).
+
+A driver is one small class (`FrameDriver`): `open()`, `read(timeout_s)` -> the next frame or
+None, `close()`. Write one for SynTouch's Cheetah SPI adapter or a serial board and name it in
+the stack config, with no change to the service:
+
+    [sensor]
+    source = "driver"
+    driver = "mylab.biotac:CheetahDriver"      # module:Class, built with driver_options
+    driver_options = { port = "/dev/ttyUSB0" }
+
+The service reads it on a thread of its own (reads block) and hands each frame to its loop. A
+ROS 2 driver needs no class: `source = "ros2"` takes the frames `slipguard ros2-bridge`
+publishes. Either way `FrameStream` keeps the stream honest: a frame whose seq is not newer than
+the last one (late, duplicated) is dropped and counted late; a seq gap counts the frames the
+driver lost; no frame for `stall_ms` marks the driver stalled until frames come back.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from slipguard.errors import UserError
+from slipguard.messages import BioTacFrame, SensorBaseline
+from slipguard.sensor.core import RestTare
+
+log = logging.getLogger("slipguard.sensor")
+READ_TIMEOUT_S = 0.1  # a driver's read returns at least this often, so a stop is noticed
+
+
+class FrameDriver(Protocol):
+    """What a lab implements for its BioTac hardware."""
+
+    def open(self) -> None:
+        """Connect to the sensor (raise with a one-line reason if it cannot)."""
+
+    def read(self, timeout_s: float) -> BioTacFrame | None:
+        """The next frame, in raw counts with the driver's own seq and stamp, or None when
+        none came within `timeout_s`."""
+
+    def close(self) -> None:
+        """Release the hardware (called once, also after a failed read)."""
+
+
+class DriverError(UserError):
+    """A driver that cannot be found, built or opened."""
+
+
+def load_driver(spec: str, options: dict[str, Any]) -> FrameDriver:
+    """The driver class named `module:Class`, built with `options`."""
+    module_name, _, class_name = spec.partition(":")
+    if not module_name or not class_name:
+        raise DriverError(f"sensor driver {spec!r}: expected module:Class")
+    try:
+        cls = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError) as err:
+        raise DriverError(f"sensor driver {spec!r}: {err}") from None
+    try:
+        return cls(**options)
+    except TypeError as err:
+        raise DriverError(f"sensor driver {spec!r} with driver_options {options}: {err}") from None
+
+
+@dataclass
+class StreamCounts:
+    """What a stream of driver frames did so far."""
+
+    taken: int = 0
+    late: int = 0  # not newer than the last frame taken: dropped
+    lost: int = 0  # seq numbers the driver skipped
+    stalls: int = 0  # times no frame came for stall_ms
+
+
+class FrameStream:
+    """Driver frames in, checked frames and the rest baseline out; explicit time, no clock."""
+
+    def __init__(self, rest_frames: int, stall_ms: float) -> None:
+        self.tare = RestTare(rest_frames)
+        self.stall_ns = int(stall_ms * 1e6)
+        self.counts = StreamCounts()
+        self.last_seq: int | None = None
+        self.last_ns: int | None = None  # when the last frame was taken
+        self.stalled = False
+
+    def on_frame(self, frame: BioTacFrame, now_ns: int) -> list[BioTacFrame | SensorBaseline]:
+        """The frame (and the baseline once the rest frames are in), or nothing if late."""
+        if self.last_seq is not None and frame.seq <= self.last_seq:
+            self.counts.late += 1
+            return []
+        if self.last_seq is not None:
+            self.counts.lost += frame.seq - self.last_seq - 1
+        self.last_seq, self.last_ns, self.stalled = frame.seq, now_ns, False
+        self.counts.taken += 1
+        baseline = self.tare.push(frame)
+        return [frame] if baseline is None else [frame, baseline]
+
+    def check(self, now_ns: int) -> bool:
+        """Is the driver stalled now? A new stall is counted once."""
+        if self.last_ns is None or self.stalled or now_ns - self.last_ns < self.stall_ns:
+            return self.stalled
+        self.stalled = True
+        self.counts.stalls += 1
+        return True
+
+
+class DriverReader:
+    """A driver read on its own thread; each frame handed to `push` (the service's loop)."""
+
+    def __init__(self, driver: FrameDriver, push: Callable[[BioTacFrame], None]) -> None:
+        self.driver, self.push = driver, push
+        self.error: str = ""
+        self._stop = threading.Event()
+        try:
+            driver.open()
+        except Exception as err:
+            raise DriverError(f"sensor driver did not open: {type(err).__name__}: {err}") from None
+        self.thread = threading.Thread(target=self._run, name="sensor-driver", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                frame = self.driver.read(READ_TIMEOUT_S)
+                if frame is not None:
+                    self.push(frame)
+        except Exception as err:  # a broken driver stops reading; the service says why
+            self.error = f"{type(err).__name__}: {err}"
+            log.error("sensor driver failed: %s", self.error)
+        finally:
+            self.driver.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=5 * READ_TIMEOUT_S + 1.0)
