@@ -214,7 +214,16 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         help="run the simulated PA-10 arm (pybullet) as a service",
         description=__doc__.split("\n\n", 1)[1],
     )
-    p.set_defaults(run=lambda args: run_service(args, stack_config(args, "arm"), ArmService))
+    p.set_defaults(run=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    config = stack_config(args, "arm")
+    if config.arm.backend == "ros2":  # a real arm behind the ROS 2 bridge (real_service.py)
+        from slipguard.arm.real_service import RealArmService
+
+        return run_service(args, config, RealArmService)
+    return run_service(args, config, ArmService)
 
 
 if __name__ == "__main__":

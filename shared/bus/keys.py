@@ -90,6 +90,11 @@ class Keys:
         """Task-space velocity commands for the arm (VelocityCommand)."""
         return self._k("controller", check_chunk("finger", finger), "cmd")
 
+    def arm_twist(self, finger: str) -> str:
+        """A real arm's allowed twist per frame, after its limits (VelocityCommand; the bridge
+        sends it to the robot as TwistStamped)."""
+        return self._k("arm", check_chunk("finger", finger), "twist")
+
     def bridge_frame(self, finger: str) -> str:
         """BioTac frames of one finger from a ROS 2 driver, through the bridge (BioTacFrame)."""
         return self._k("bridge", check_chunk("finger", finger), "frame")
@@ -156,6 +161,7 @@ STREAM_TYPES: tuple[tuple[str, str], ...] = (
     ("predictor/*/slip/*", "SlipPrediction"),
     ("controller/*/cmd", "VelocityCommand"),
     ("bridge/arm/state", "ArmState"),
+    ("arm/*/twist", "VelocityCommand"),
     ("bridge/*/frame", "BioTacFrame"),
     ("*/health", "Health"),
 )

@@ -23,6 +23,7 @@ from slipguard.constants import PRESS_LIMIT_N, REST_FRAMES
 
 CLOCKS = ("lockstep", "realtime")
 SENSOR_SOURCES = ("sim", "replay", "driver", "ros2")
+ARM_BACKENDS = ("pybullet", "ros2")
 DEFAULT_FINGER = "index"
 DEFAULT_REGISTRY = "runs/models"
 # Real time: at most this many messages wait per subscription (oldest dropped and counted), so a
@@ -116,6 +117,14 @@ class ArmConfig(_Section, frozen=True, kw_only=True):
     # velocity), and with none fresh for `command_lost_s` the arm stops and aborts the trial
     hold_frames: Annotated[int, Meta(ge=1)] = 5
     command_lost_s: Annotated[float, Meta(gt=0.0)] = 2.0
+    # "pybullet" (the simulated PA-10) or "ros2": a real arm behind `slipguard ros2-bridge`,
+    # the same limits in front of it (services/arm/real.py)
+    backend: str = "pybullet"
+    command_fresh_ms: Annotated[float, Meta(gt=0.0)] = 50.0  # ros2: older commands are not used
+
+    def __post_init__(self) -> None:
+        if self.backend not in ARM_BACKENDS:
+            raise ValueError(f"arm backend {self.backend!r}; expected {', '.join(ARM_BACKENDS)}")
 
 
 class BridgeConfig(_Section, frozen=True, kw_only=True):

@@ -2,8 +2,9 @@
 
 - `biotac_sensors/BioTacHand` -> one BioTacFrame per finger (bt_position names the finger; the
   header's stamp and frame id, the driver's sequence number and each sensor's serial carried);
-- VelocityCommand -> `geometry_msgs/TwistStamped` for MoveIt Servo or a ros2_control velocity
-  controller (a zero twist in safe mode, whatever the command says);
+- the arm's allowed twist (a VelocityCommand after the arm's limits, services/arm/real.py) ->
+  `geometry_msgs/TwistStamped` for MoveIt Servo or a ros2_control velocity controller (a zero
+  twist in safe mode, whatever the command says);
 - `geometry_msgs/PoseStamped` -> ArmState (tip velocity from successive poses; a pose topic has
   no joints, so they are zeros).
 No I/O and no clock: the shell passes the time a twist is sent.

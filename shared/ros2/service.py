@@ -3,7 +3,8 @@
 In: a BioTac driver's `biotac_sensors/BioTacHand` (BIOTAC_TOPIC), the arm's end-effector
 `geometry_msgs/PoseStamped` (POSE_TOPIC). Out on the slipguard bus: `<prefix>/bridge/<finger>/
 frame` (BioTacFrame, one per finger by bt_position) and `<prefix>/bridge/arm/state` (ArmState).
-The controller's `<prefix>/controller/<finger>/cmd` goes out as `geometry_msgs/TwistStamped`
+The arm's allowed twist `<prefix>/arm/<finger>/twist` (the arm service with `backend = "ros2"`,
+after its limits: never the controller's raw command) goes out as `geometry_msgs/TwistStamped`
 on TWIST_TOPIC (zero in safe mode), for MoveIt Servo or a ros2_control velocity controller.
 Keys, attachments and the liveliness tokens that make `ros2 node list` / `ros2 topic list`
 see the bridge follow rmw_zenoh's design document (docs/ros2.md). Connect it to the router the
@@ -44,7 +45,7 @@ class BridgeService:
         self.twist_key = key[TWIST_STAMPED]
         cap, realtime = inbox_capacity(config.clock), config.clock == "realtime"
         shell.subscribe_raw(key[BIOTAC_HAND], self.on_hand, capacity=cap)
-        shell.subscribe(self.keys.cmd(b.finger), VelocityCommand, self.on_command,
+        shell.subscribe(self.keys.arm_twist(b.finger), VelocityCommand, self.on_command,
                         capacity=cap, latest=realtime)  # fmt: skip
         tokens = [node.token(),
                   node.endpoint_token(HAND_ID, "MS", b.biotac_topic, BIOTAC_HAND),

@@ -1,6 +1,6 @@
 """The bridge: its pure core, then the real `slipguard ros2-bridge` process between a plain zenoh
 client playing a BioTac driver (CDR BioTacHand at 100 Hz, rmw_zenoh attachments) and a servo
-(reads TwistStamped), with a controller's commands on the slipguard bus."""
+(reads TwistStamped), with the arm's allowed twists on the slipguard bus."""
 
 import subprocess
 import sys
@@ -147,7 +147,7 @@ def test_the_bridge_process_between_a_ros2_driver_and_a_servo(tmp_path):
             assert decode(ArmState, states.wait(1)[0][0]).tip_position == [0.0, 0.0, 0.4]
             for k in range(3):
                 session.put(
-                    keys.cmd("index"),
+                    keys.arm_twist("index"),
                     encode(
                         VelocityCommand(
                             seq=k,
