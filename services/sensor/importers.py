@@ -4,7 +4,7 @@ Two formats (see ``data/real/README.md``), both turned into `slipguard.data.data
 
 - Penn haptics HDF5 (``penn-haptics/<object>.h5``): one Trial per (trial group, finger). Raw
   12-bit counts; the rest baseline is the per-channel median of the first
-  `PENN_BASELINE_FRAMES` frames, checked to be contact-free. No kinematics: tip_position is
+  `REST_BASELINE_FRAMES` frames, checked to be contact-free. No kinematics: tip_position is
   NaN and contact frames get `LABEL_UNKNOWN` (no slip label can be derived).
 - BioTac-slide CSV (``biotac-slide/matX/matX_N_{bio,cp,cv}.csv``): counts already tared by the
   dataset authors (and rectified: |x - rest|, so all >= 0), stored with baseline 0. The cp
@@ -54,10 +54,11 @@ PENN_CHANNELS = {
     "tdc": (),
     "tac": (),
 }
-# Rest baseline of a Penn trial: the median of its first frames (1 s at 100 Hz). Every trial
+# Rest baseline of a raw recording (Penn, a lab's bag or CSV): the median of its first frames
+# (1 s at 100 Hz). Every trial
 # starts with the finger in the air for several seconds (README: the first tap is near frame
-# 750), and the median ignores the odd glitch. `_penn_baseline` rejects a window that is not rest.
-PENN_BASELINE_FRAMES = 100
+# 750), and the median ignores the odd glitch. `rest_baseline` rejects a window that is not rest.
+REST_BASELINE_FRAMES = 100
 # Largest median (over a file's frames) of the electrode and of the Pac counts that a tared slide
 # file can hold. Tared counts are deviations from rest: the 30 real files have medians of
 # 2-9 counts (electrodes) and 52-88 (Pac, rectified sliding), and the largest tared electrode
@@ -88,7 +89,7 @@ class RecordingError(UserError, ValueError):
 # --- shared helpers -------------------------------------------------------------------------
 
 
-def _counts(values: np.ndarray, where: str) -> np.ndarray:
+def checked_counts(values: np.ndarray, where: str) -> np.ndarray:
     """Raw counts as uint16 after checking they are whole numbers within 0..ADC_MAX."""
     values = np.asarray(values)
     if values.size == 0:
@@ -109,7 +110,7 @@ def _first_line(err: BaseException) -> str:
     return text.splitlines()[0] if text else type(err).__name__
 
 
-def _base_meta(source: str, file: str, tared: bool, rectified: bool) -> dict[str, Any]:
+def base_meta(source: str, file: str, tared: bool, rectified: bool) -> dict[str, Any]:
     return {
         "format_version": dataset.FORMAT_VERSION,
         "source": source,
@@ -149,19 +150,19 @@ def _read_penn_group(h5: h5py.File, group: str, path: Path) -> tuple[np.ndarray,
     return stamps, fingers
 
 
-def _penn_baseline(x: np.ndarray, where: str) -> np.ndarray:
-    """Per-channel median of the first PENN_BASELINE_FRAMES rows of x_t (eq. 2 order), if rest."""
-    if len(x) < PENN_BASELINE_FRAMES:
+def rest_baseline(x: np.ndarray, where: str) -> np.ndarray:
+    """Per-channel median of the first REST_BASELINE_FRAMES rows of x_t (eq. 2 order), if rest."""
+    if len(x) < REST_BASELINE_FRAMES:
         raise RecordingError(
-            f"{where}: only {len(x)} frames, need {PENN_BASELINE_FRAMES} for the rest baseline"
+            f"{where}: only {len(x)} frames, need {REST_BASELINE_FRAMES} for the rest baseline"
         )
-    window = x[:PENN_BASELINE_FRAMES]
+    window = x[:REST_BASELINE_FRAMES]
     baseline = np.median(window, axis=0)
     swing = np.abs(window[:, -3] - baseline[-3]).max()
     if swing >= P_THRESH_COUNTS:
         raise RecordingError(
             f"{where}: Pdc moves {swing:.0f} counts in the first "
-            f"{PENN_BASELINE_FRAMES} frames, no rest to take a baseline from"
+            f"{REST_BASELINE_FRAMES} frames, no rest to take a baseline from"
         )
     return baseline
 
@@ -177,19 +178,19 @@ def _penn_trial(
             raise RecordingError(f"{where}/{key}: shape {arrays[key].shape}, expected {(n, *tail)}")
     if stamps.shape != (n,):
         raise RecordingError(f"{where}: {len(stamps)} timestamps for {n} frames")
-    counts = {key: _counts(arrays[key], f"{where}/{key}") for key in PENN_CHANNELS}
+    counts = {key: checked_counts(arrays[key], f"{where}/{key}") for key in PENN_CHANNELS}
     x = np.column_stack([counts[k] for k in ("electrodes", "pac", "pdc", "tdc", "tac")])
-    baseline = _penn_baseline(x.astype(np.float64), where)
+    baseline = rest_baseline(x.astype(np.float64), where)
     tared_pdc = counts["pdc"] - baseline[-3]
     label = np.where(tared_pdc < P_THRESH_COUNTS, LABEL_NO_CONTACT, LABEL_UNKNOWN).astype(np.int8)
     parsed = _PENN_GROUP.match(group)
-    meta = _base_meta("penn-haptics", file, tared=False, rectified=False) | {
+    meta = base_meta("penn-haptics", file, tared=False, rectified=False) | {
         "id": f"penn/{group}/{finger}",
         "group": group,
         "finger": finger,
         "object": parsed["object"] if parsed else Path(file).stem,
         "target_pdc": int(parsed["pdc"]) if parsed else None,
-        "baseline": f"median of the first {PENN_BASELINE_FRAMES} frames (rest)",
+        "baseline": f"median of the first {REST_BASELINE_FRAMES} frames (rest)",
         "dq_thresh_m": None,
         "labels": "-1 no contact, -2 contact (slip unknown)",
         "start_unix_s": int(stamps[0]) if n else None,
@@ -279,7 +280,7 @@ def read_csv(path: Path | str, columns: tuple[str, ...]) -> np.ndarray:
     return data
 
 
-def _resample(t: np.ndarray, stamps: np.ndarray, values: np.ndarray, where: str) -> np.ndarray:
+def resample(t: np.ndarray, stamps: np.ndarray, values: np.ndarray, where: str) -> np.ndarray:
     """values (rows, k) sampled at `stamps`, linearly interpolated onto `t` (edges held)."""
     if not np.all(np.isfinite(values)):
         raise RecordingError(f"{where}: non-finite values in the kinematic columns")
@@ -317,17 +318,17 @@ def import_slide_sample(bio_csv: Path | str) -> dataset.Trial:
     bio = read_csv(bio_path, BIO_COLUMNS)
     cp, cv = read_csv(cp_path, CP_COLUMNS), read_csv(cv_path, CV_COLUMNS)
     t = bio[:, 0]
-    counts = _counts(bio[:, 1:], f"{bio_path}")
+    counts = checked_counts(bio[:, 1:], f"{bio_path}")
     tdc, tac, pdc = counts[:, 0], counts[:, 1], counts[:, 2]
     pac, electrodes = counts[:, 3 : 3 + PAC_PER_FRAME], counts[:, 3 + PAC_PER_FRAME :]
     _check_tared(electrodes, pac, f"{bio_path}")
-    tip = _resample(t, cp[:, 0], cp[:, 1:4], f"{cp_path}")
-    speed = np.linalg.norm(_resample(t, cv[:, 0], cv[:, 1:4], f"{cv_path}"), axis=1)
+    tip = resample(t, cp[:, 0], cp[:, 1:4], f"{cp_path}")
+    speed = np.linalg.norm(resample(t, cv[:, 0], cv[:, 1:4], f"{cv_path}"), axis=1)
     label = label_from_velocity(pdc.astype(np.float64), speed)
     parsed = _SLIDE_NAME.match(bio_path.name)
     material = parsed["material"] if parsed else bio_path.name.split("_")[0]
     parts = bio_path.parts[-3:]
-    meta = _base_meta("biotac-slide", "/".join(parts), tared=True, rectified=True) | {
+    meta = base_meta("biotac-slide", "/".join(parts), tared=True, rectified=True) | {
         "id": f"slide/{bio_path.name.removesuffix('_bio.csv')}",
         "object": material,
         "material": material,

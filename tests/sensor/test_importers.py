@@ -112,7 +112,7 @@ def test_penn_labels_contact_unknown_and_squeeze_range(penn: dict) -> None:
     for trials in penn.values():
         for t in trials:
             assert set(np.unique(t.label)) == {LABEL_NO_CONTACT, LABEL_UNKNOWN}
-            assert (t.label[: im.PENN_BASELINE_FRAMES] == LABEL_NO_CONTACT).all()
+            assert (t.label[: im.REST_BASELINE_FRAMES] == LABEL_NO_CONTACT).all()
             tared_pdc = t.tared()[:, -3]
             contact = t.label == LABEL_UNKNOWN
             assert (tared_pdc[contact] >= P_THRESH_COUNTS).all()
