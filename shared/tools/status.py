@@ -21,7 +21,7 @@ def health_rows(session: zenoh.Session, keys: Keys, timeout: float) -> list[tupl
         for r in session.liveliness().get(keys.alive(), timeout=timeout)
         if r.ok is not None
     }
-    found: dict[str, object] = {}
+    found: dict[str, list[object]] = {}  # a name answered twice is two processes: both shown
     replies = session.get(
         keys.health(), timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
     )
@@ -30,12 +30,22 @@ def health_rows(session: zenoh.Session, keys: Keys, timeout: float) -> list[tupl
             continue  # a reply_err carries no key; the service shows as "no health reply"
         name = keys.service_of_health(str(r.ok.key_expr))
         try:
-            found[name] = decode(Health, r.ok.payload.to_bytes())
+            found.setdefault(name, []).append(decode(Health, r.ok.payload.to_bytes()))
         except MessageError as err:
-            found[name] = f"bad health reply: {err}"
-    rows = [(n, found.get(n, "no health reply")) for n in sorted(alive)]
-    rows += [(n, h) for n, h in sorted(found.items()) if n not in alive]  # token gone, still up
+            found.setdefault(name, []).append(f"bad health reply: {err}")
+    rows = [(n, h) for n in sorted(alive) for h in found.get(n, ["no health reply"])]
+    rows += [(n, h) for n, hs in sorted(found.items()) if n not in alive for h in hs]  # no token
     return rows
+
+
+def duplicated(rows: list[tuple[str, object]]) -> dict[str, list[int]]:
+    """Service names answered by more than one process (their pids): two stacks, or a service
+    started twice, on one prefix."""
+    pids: dict[str, list[int]] = {}
+    for name, h in rows:
+        if isinstance(h, Health):
+            pids.setdefault(name, []).append(h.pid)
+    return {n: sorted(p) for n, p in pids.items() if len(p) > 1}
 
 
 COLUMNS = ("service", "pid", "mode", "up_s", "recv", "rej", "pub", "late", "drop", "sup", "err")
@@ -81,6 +91,12 @@ def _run_status(args: argparse.Namespace) -> int:
         print(f"no service alive under {keys.prefix} (connected to {where})")
         return 1
     print(format_status(rows, per_key=args.keys))
+    if twice := duplicated(rows):
+        for name, pids in twice.items():
+            print(f"duplicated: {len(pids)} processes answer as {name} on {keys.prefix} (pids "
+                  f"{', '.join(map(str, pids))}): stop one, or give it another --rig",
+                  file=sys.stderr)  # fmt: skip
+        return 1
     expected = [e.strip() for e in (args.expect or "").split(",") if e.strip()]
     if missing := [e for e in expected if e not in {n for n, _ in rows}]:
         print(f"missing: {', '.join(missing)}", file=sys.stderr)
@@ -97,8 +113,10 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
             "Queries the liveliness tokens <prefix>/alive/* and the health queryables "
             "<prefix>/*/health and prints one row per service: pid, mode, uptime, received, "
             "rejected, published, late, dropped, superseded (real time: skipped for a newer one), "
-            "handler errors, latency p50/p99. Exit code 1 when no service is alive or an "
-            "--expect-ed one is missing."
+            "handler errors, inbox peak, latency p50/p99. A name answered by two processes "
+            "(two stacks or a service started twice on one prefix) shows one row each. Exit "
+            "code 1 when no service is alive, a name is duplicated or an --expect-ed one is "
+            "missing."
         ),
     )
     add_tool_bus(p)

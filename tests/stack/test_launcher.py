@@ -239,6 +239,33 @@ def test_up_starts_the_stack_tools_see_it_and_ctrl_c_stops_everything(tmp_path, 
     assert all(gone(pid) for pid in pids.values()), "a service outlived the launcher"
 
 
+def test_status_shows_a_service_started_twice_on_one_prefix_and_fails(tmp_path):
+    stack = write_stack(tmp_path / "stack.toml", heartbeat_rows(["hb1", "hb2"]))
+    up = Up("--stack", str(stack), "--rig", "t", "--router")
+    twin = None
+    try:
+        up.wait_for(r"ready: ")
+        ep = up.wait_for(r"endpoint (tcp/\S+)")[1]
+        twin = subprocess.Popen([PY, "-m", "slipguard.testing.heartbeat", "--name", "hb2",
+                                 "--rig", "t", "--mode", "client", "--connect", ep,
+                                 "--no-listen"])  # fmt: skip
+        end = time.monotonic() + WAIT_S
+        while True:  # until the twin answers too (it may import for long)
+            status = tool("status", "--connect", ep, "--rig", "t")
+            if status.returncode != 0 or time.monotonic() > end:
+                break
+            time.sleep(0.5)
+    finally:
+        if twin is not None:
+            twin.terminate()
+            twin.wait(WAIT_S)
+        up.finish(signal.SIGINT)
+    rows = [ln.split() for ln in status.stdout.splitlines()[1:] if ln[:1] != " "]
+    assert [r[0] for r in rows].count("hb2") == 2, status.stdout
+    assert str(twin.pid) in {r[1] for r in rows if r[0] == "hb2"}
+    assert status.returncode == 1 and "duplicated: 2 processes answer as hb2" in status.stderr
+
+
 def test_a_service_killed_while_running_is_restarted_and_rejoins_until_its_limit(tmp_path):
     names = ["hb1", "hb2"]
     stack = write_stack(tmp_path / "stack.toml", heartbeat_rows(names))
