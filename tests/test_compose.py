@@ -51,6 +51,15 @@ def default_of(value: str) -> str:
     return m.group(1) if m else value
 
 
+def interpolated(argv: list[str], **env: str) -> list[str]:
+    """argv as compose runs it: `${VAR:-default}` replaced by env[VAR], else the default."""
+
+    def one(m: re.Match) -> str:
+        return env.get(m.group(1), m.group(2))
+
+    return [re.sub(r"\$\{(\w+):-([^}]*)\}", one, a) for a in argv]
+
+
 def test_the_stack_is_a_router_and_the_four_services(compose):
     assert set(compose["services"]) == {"router", *SERVICES}
 
@@ -60,24 +69,50 @@ def test_each_service_runs_its_slipguard_subcommand_as_a_client_of_the_router(co
     svc = compose["services"][name]
     command = svc["command"]
     assert command[:3] == ["python", "-m", "slipguard"]
-    argv = command[3:]
+    argv = interpolated(command[3:])
     assert argv[0] == name  # the compose name is the bus name and the DNS name
     assert argv[argv.index("--zenoh-config") + 1] == CLIENT_IN_IMAGE
     assert mounts(svc)[CLIENT_IN_IMAGE] == COMPOSE / "client.json5"
-    assert svc["depends_on"] == ["router"]
+    assert svc["depends_on"] == {"router": {"condition": "service_started"}}
     args = cli.build_parser(argv).parse_args(argv)  # SystemExit on an unknown option
     assert callable(args.run)
     args.zenoh_config = COMPOSE / "client.json5"  # the file the container sees at that path
     bus = BusConfig.from_args(args)
-    assert (bus.name, bus.mode) == (name, "client")
+    assert (bus.name, bus.mode, bus.prefix) == (name, "client", "slipguard/sim")
+    rig2 = cli.build_parser(argv).parse_args(interpolated(command[3:], SLIPGUARD_RIG="rig2"))
+    rig2.zenoh_config = args.zenoh_config
+    assert BusConfig.from_args(rig2).prefix == "slipguard/rig2"  # two rigs never cross-talk
     conf = bus.zenoh()
     assert yaml.safe_load(conf.get_json("connect/endpoints")) == ["tcp/router:7447"]
     assert yaml.safe_load(conf.get_json("scouting/multicast/enabled")) is False
 
 
+@pytest.mark.parametrize("name", SERVICES)
+def test_each_service_has_a_healthcheck_that_asks_status_for_it_on_its_rig(compose, name):
+    check = compose["services"][name]["healthcheck"]
+    test = check["test"]
+    assert test[:4] == ["CMD", "python", "-m", "slipguard"]
+    argv = interpolated(test[4:])
+    args = cli.build_parser(argv).parse_args(argv)
+    assert args.command == "status" and args.expect == name and args.rig == "sim"
+    assert str(args.zenoh_config) == CLIENT_IN_IMAGE
+    assert test[test.index("--rig") + 1] == compose["services"][name]["command"][
+        compose["services"][name]["command"].index("--rig") + 1]  # fmt: skip
+
+
+def test_the_image_installs_the_dependencies_before_the_code_is_copied():
+    """A code change rebuilds only the layers from `COPY shared` on."""
+    text = (COMPOSE / "Dockerfile").read_text().replace("\\\n", " ")  # continued lines joined
+    lines = [ln for ln in text.splitlines() if ln.startswith(("COPY", "RUN"))]
+    deps = next(i for i, ln in enumerate(lines) if "pip install -r" in ln)
+    code = next(i for i, ln in enumerate(lines) if ln.startswith("COPY shared"))
+    final = next(i for i, ln in enumerate(lines) if "pip install --no-deps ." in ln)
+    assert lines[deps - 1].startswith("COPY pyproject.toml") and deps < code < final
+
+
 def test_the_predictor_serves_the_mounted_registry(compose):
     svc = compose["services"]["predictor"]
-    argv = svc["command"]
+    argv = interpolated(svc["command"])
     registry = argv[argv.index("--registry") + 1]
     assert mounts(svc)[registry] == ROOT / "runs" / "models"
     args = cli.build_parser(argv[3:]).parse_args(argv[3:])

@@ -219,3 +219,17 @@ def test_every_services_inboxes_are_bounded_in_both_clocks(clock, quick_registry
         assert all(c is not None and c <= 4096 for c in shell.capacity.values()), (
             kind.__name__, shell.capacity)  # fmt: skip
         getattr(service, "close", lambda: None)()
+
+
+def test_a_predictor_with_an_empty_registry_refuses_to_start_with_one_line(tmp_path):
+    """Serving nothing, the controller would wait forever (compose: an unmounted volume)."""
+    from slipguard.config.stack import PredictorConfig
+    from slipguard.predictor.models import RegistryError
+    from slipguard.predictor.service import PredictorService
+
+    for registry in (tmp_path, tmp_path / "missing"):
+        config = StackConfig(predictor=PredictorConfig(registry=str(registry)))
+        with pytest.raises(RegistryError, match=f"no model in the registry {registry} "):
+            PredictorService(FakeShell(), config)
+    per_trial = StackConfig(predictor=PredictorConfig(registry=str(tmp_path), serve="trial"))
+    PredictorService(FakeShell(), per_trial)  # campaigns load each trial's model: no refusal

@@ -15,11 +15,14 @@ ENV PYTHONUNBUFFERED=1 \
     MPLBACKEND=Agg
 
 WORKDIR /opt/slipguard
+# The dependencies first, from pyproject.toml alone: a change to the code reuses this layer.
+# pybullet, onnxruntime, h5py, ... install from manylinux wheels on x86_64 (no compiler needed).
 COPY pyproject.toml README.md ./
+RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
+    && pip install -r /tmp/requirements.txt "eclipse-zenoh==${ZENOH_VERSION}"
 COPY shared ./shared
 COPY services ./services
-# pybullet, onnxruntime, h5py, ... install from manylinux wheels on x86_64 (no compiler needed).
-RUN pip install . "eclipse-zenoh==${ZENOH_VERSION}" \
+RUN pip install --no-deps . \
     && useradd --system --no-create-home --home-dir /nonexistent slipguard
 
 # The default session config: a client of the router named "router" (compose mounts the same

@@ -23,7 +23,9 @@ services:
       - ./secure/users.txt:/etc/slipguard/secure/users.txt:ro
 
   sensor:
-    command: ["python", "-m", "slipguard", "sensor", "--zenoh-config", "/etc/slipguard/secure/sensor.json5"]
+    command: ["python", "-m", "slipguard", "sensor", "--zenoh-config", "/etc/slipguard/secure/sensor.json5", "--rig", "${SLIPGUARD_RIG:-sim}"]
+    healthcheck:  # status needs the monitor identity, which stays off the rig
+      disable: true
     volumes:
       - ./secure/ca.pem:/etc/slipguard/secure/ca.pem:ro
       - ./secure/sensor.json5:/etc/slipguard/secure/sensor.json5:ro
@@ -38,8 +40,12 @@ services:
       - predictor
       - --zenoh-config
       - /etc/slipguard/secure/predictor.json5
+      - --rig
+      - ${SLIPGUARD_RIG:-sim}
       - --registry
       - /models
+    healthcheck:  # status needs the monitor identity, which stays off the rig
+      disable: true
     volumes:
       - ./secure/ca.pem:/etc/slipguard/secure/ca.pem:ro
       - ./secure/predictor.json5:/etc/slipguard/secure/predictor.json5:ro
@@ -48,7 +54,9 @@ services:
       - ../../runs/models:/models:ro
 
   controller:
-    command: ["python", "-m", "slipguard", "controller", "--zenoh-config", "/etc/slipguard/secure/controller.json5"]
+    command: ["python", "-m", "slipguard", "controller", "--zenoh-config", "/etc/slipguard/secure/controller.json5", "--rig", "${SLIPGUARD_RIG:-sim}"]
+    healthcheck:  # status needs the monitor identity, which stays off the rig
+      disable: true
     volumes:
       - ./secure/ca.pem:/etc/slipguard/secure/ca.pem:ro
       - ./secure/controller.json5:/etc/slipguard/secure/controller.json5:ro
@@ -56,7 +64,9 @@ services:
       - ./secure/controller-key.pem:/etc/slipguard/secure/controller-key.pem:ro
 
   arm:
-    command: ["python", "-m", "slipguard", "arm", "--zenoh-config", "/etc/slipguard/secure/arm.json5"]
+    command: ["python", "-m", "slipguard", "arm", "--zenoh-config", "/etc/slipguard/secure/arm.json5", "--rig", "${SLIPGUARD_RIG:-sim}"]
+    healthcheck:  # status needs the monitor identity, which stays off the rig
+      disable: true
     volumes:
       - ./secure/ca.pem:/etc/slipguard/secure/ca.pem:ro
       - ./secure/arm.json5:/etc/slipguard/secure/arm.json5:ro

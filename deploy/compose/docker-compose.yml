@@ -3,7 +3,10 @@
 # Models come from the registry runs/models of the checkout (`slipguard train --registry
 # runs/models` writes it); the router's port 7447 is published on the host, so the operator
 # tools run there: `slipguard status`, `slipguard models list`, ...
-# README.md in this folder: the multi-machine lab layout.
+# README.md in this folder: the multi-machine lab layout. Two rigs on one network: give each its
+# own rig name (the key prefix slipguard/<rig>), e.g. SLIPGUARD_RIG=rig2 docker compose ... up.
+# Each service's healthcheck is `slipguard status --expect <it>` through the router (its
+# liveliness token and health reply; a name answered twice fails it too).
 
 name: slipguard
 
@@ -20,7 +23,8 @@ x-service: &service
   init: true
   restart: on-failure
   depends_on:
-    - router
+    router:
+      condition: service_started  # the services wait for each other's readiness themselves
   volumes:
     - ./client.json5:/etc/slipguard/client.json5:ro
 
@@ -37,7 +41,13 @@ services:
 
   sensor:
     <<: *service
-    command: ["python", "-m", "slipguard", "sensor", "--zenoh-config", "/etc/slipguard/client.json5"]
+    command: ["python", "-m", "slipguard", "sensor", "--zenoh-config", "/etc/slipguard/client.json5", "--rig", "${SLIPGUARD_RIG:-sim}"]
+    healthcheck:
+      test: ["CMD", "python", "-m", "slipguard", "status", "--zenoh-config", "/etc/slipguard/client.json5", "--rig", "${SLIPGUARD_RIG:-sim}", "--expect", "sensor"]
+      interval: 15s
+      timeout: 30s
+      start_period: 120s
+      retries: 3
 
   predictor:
     <<: *service
@@ -48,17 +58,38 @@ services:
       - predictor
       - --zenoh-config
       - /etc/slipguard/client.json5
+      - --rig
+      - ${SLIPGUARD_RIG:-sim}
       - --registry
       - /models
+    healthcheck:
+      test: ["CMD", "python", "-m", "slipguard", "status", "--zenoh-config", "/etc/slipguard/client.json5", "--rig", "${SLIPGUARD_RIG:-sim}", "--expect", "predictor"]
+      interval: 15s
+      timeout: 30s
+      start_period: 120s
+      retries: 3
     volumes:
       - ./client.json5:/etc/slipguard/client.json5:ro
-      # Read-only: swaps over the models queryable live in the predictor's memory.
+      # Read-only: swaps over the models queryable live in the predictor's memory. An empty
+      # or unmounted registry stops the predictor with one line saying so.
       - ../../runs/models:/models:ro
 
   controller:
     <<: *service
-    command: ["python", "-m", "slipguard", "controller", "--zenoh-config", "/etc/slipguard/client.json5"]
+    command: ["python", "-m", "slipguard", "controller", "--zenoh-config", "/etc/slipguard/client.json5", "--rig", "${SLIPGUARD_RIG:-sim}"]
+    healthcheck:
+      test: ["CMD", "python", "-m", "slipguard", "status", "--zenoh-config", "/etc/slipguard/client.json5", "--rig", "${SLIPGUARD_RIG:-sim}", "--expect", "controller"]
+      interval: 15s
+      timeout: 30s
+      start_period: 120s
+      retries: 3
 
   arm:
     <<: *service
-    command: ["python", "-m", "slipguard", "arm", "--zenoh-config", "/etc/slipguard/client.json5"]
+    command: ["python", "-m", "slipguard", "arm", "--zenoh-config", "/etc/slipguard/client.json5", "--rig", "${SLIPGUARD_RIG:-sim}"]
+    healthcheck:
+      test: ["CMD", "python", "-m", "slipguard", "status", "--zenoh-config", "/etc/slipguard/client.json5", "--rig", "${SLIPGUARD_RIG:-sim}", "--expect", "arm"]
+      interval: 15s
+      timeout: 30s
+      start_period: 120s
+      retries: 3

@@ -27,6 +27,7 @@ from slipguard.messages import BioTacFrame, MessageError, SensorBaseline, TrialS
 from slipguard.predictor.check_set import CheckSet
 from slipguard.predictor.core import PredictorCore
 from slipguard.predictor.model_service import ModelService
+from slipguard.predictor.models import RegistryError
 from slipguard.predictor.runtime import load_registry
 from slipguard.predictor.signing import load_public_key
 
@@ -44,6 +45,9 @@ class PredictorService:
         self.trusted = load_public_key(Path(c.trusted_key)) if c.trusted_key else None
         models = [] if self.per_trial else load_registry(self.registry, c.models or None,
                                                          self.trusted)  # fmt: skip
+        if not self.per_trial and not models:  # serving nothing, the controller waits forever
+            raise RegistryError(f"no model in the registry {c.registry} (is the models volume "
+                                "mounted? `slipguard train --registry DIR` makes one)")  # fmt: skip
         check = CheckSet(Path(c.check_set), c.check_min_f1) if c.check_set else None
         self.core = PredictorCore(models, self.trusted, check)
         log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
