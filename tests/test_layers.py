@@ -15,7 +15,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SERVICES = ("sensor", "predictor", "controller", "arm")
-BASE = ("constants", "geometry", "errors", "markdown", "messages", "pool", "skin_mechanics")
+BASE = ("constants", "geometry", "errors", "extras", "markdown", "messages", "pool")
+BASE += ("skin_mechanics",)
 BASE += ("trials",)
 BASE += ("bus", "config", "tactile", "data", "ros2")  # packages
 COMPOSITION = ("stack", "experiments", "tools", "cli", "testing")

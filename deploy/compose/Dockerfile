@@ -18,7 +18,8 @@ WORKDIR /opt/slipguard
 # The dependencies first, from pyproject.toml alone: a change to the code reuses this layer.
 # pybullet, onnxruntime, h5py, ... install from manylinux wheels on x86_64 (no compiler needed).
 COPY pyproject.toml README.md ./
-RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
+# The core and the `sim` extra (the simulated arm); training stays on the lab's workstation.
+RUN python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(p['dependencies'] + p['optional-dependencies']['sim']))" > /tmp/requirements.txt \
     && pip install -r /tmp/requirements.txt "eclipse-zenoh==${ZENOH_VERSION}"
 COPY shared ./shared
 COPY services ./services

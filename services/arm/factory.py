@@ -9,7 +9,6 @@ from __future__ import annotations
 from slipguard.arm.core import PlaneArmCore, PlaneScenario, ScenarioCore
 from slipguard.arm.objects import get_spec
 from slipguard.arm.safety import DEFAULT_LIMITS, SafetyLimits
-from slipguard.config.stack import ArmConfig
 from slipguard.messages import TrialResult, TrialSpec, VelocityCommand
 from slipguard.trials import SCENARIOS
 
@@ -20,18 +19,6 @@ def check_spec(spec: TrialSpec) -> TrialSpec:
         raise ValueError(f"trial {spec.trial}: scenario {spec.scenario!r}, expected {SCENARIOS}")
     get_spec(spec.object)
     return spec
-
-
-def safety_limits(config: ArmConfig) -> SafetyLimits:
-    """The arm's limits from its config section."""
-    return SafetyLimits(
-        max_press_force_n=config.max_press_force_n,
-        max_speed_m_s=config.max_speed_m_s,
-        max_accel_m_s2=config.max_accel_m_s2,
-        max_angular_rad_s=config.max_angular_rad_s,
-        workspace_radius_m=config.workspace_radius_m,
-        command_expiry_frames=config.hold_frames,
-    )
 
 
 def arm_core(spec: TrialSpec, limits: SafetyLimits = DEFAULT_LIMITS) -> ScenarioCore:

@@ -14,8 +14,8 @@ from __future__ import annotations
 import logging
 import time
 
-from slipguard.arm.factory import safety_limits
 from slipguard.arm.real import RealArmCore
+from slipguard.arm.safety import safety_limits
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.stack import REALTIME_INBOX, StackConfig
 from slipguard.constants import FRAME_DT

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from slipguard.config.stack import ArmConfig
 from slipguard.constants import FRAME_DT, PRESS_LIMIT_N
 from slipguard.messages import VelocityCommand
 
@@ -50,6 +51,18 @@ class SafetyLimits:
 
 
 DEFAULT_LIMITS = SafetyLimits()
+
+
+def safety_limits(config: ArmConfig) -> SafetyLimits:
+    """The arm's limits from its config section."""
+    return SafetyLimits(
+        max_press_force_n=config.max_press_force_n,
+        max_speed_m_s=config.max_speed_m_s,
+        max_accel_m_s2=config.max_accel_m_s2,
+        max_angular_rad_s=config.max_angular_rad_s,
+        workspace_radius_m=config.workspace_radius_m,
+        command_expiry_frames=config.hold_frames,
+    )
 
 
 class CommandGate:

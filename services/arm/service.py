@@ -21,16 +21,15 @@ command says "done", at `max_frames`, or when it aborts (no command within the t
 
 from __future__ import annotations
 
-import argparse
 import logging
 import time
 
 import msgspec
 import numpy as np
 
-from slipguard.arm.factory import arm_core, safety_limits, trial_end, trial_result
-from slipguard.arm.safety import CommandGate
-from slipguard.bus.service_main import add_service_parser, run_service, service_main, stack_config
+from slipguard.arm.factory import arm_core, trial_end, trial_result
+from slipguard.arm.safety import CommandGate, safety_limits
+from slipguard.bus.service_main import service_main
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.stack import LOCKSTEP_INBOX, StackConfig
 from slipguard.constants import FRAME_DT
@@ -206,25 +205,7 @@ class ArmService:
         return np.asarray(self.latency_ns, float) / 1e6
 
 
-def add_subcommand(sub: argparse._SubParsersAction) -> None:
-    """`slipguard arm`."""
-    p = add_service_parser(
-        sub,
-        "arm",
-        help="run the simulated PA-10 arm (pybullet) as a service",
-        description=__doc__.split("\n\n", 1)[1],
-    )
-    p.set_defaults(run=_run)
-
-
-def _run(args: argparse.Namespace) -> int:
-    config = stack_config(args, "arm")
-    if config.arm.backend == "ros2":  # a real arm behind the ROS 2 bridge (real_service.py)
-        from slipguard.arm.real_service import RealArmService
-
-        return run_service(args, config, RealArmService)
-    return run_service(args, config, ArmService)
-
-
 if __name__ == "__main__":
+    from slipguard.arm.command import add_subcommand
+
     raise SystemExit(service_main(add_subcommand))

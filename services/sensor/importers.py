@@ -25,9 +25,8 @@ from __future__ import annotations
 import re
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import h5py
 import numpy as np
 
 from slipguard.constants import (
@@ -43,6 +42,10 @@ from slipguard.constants import (
 from slipguard.data import dataset
 from slipguard.data.paths import ENV_REAL_DATA, real_data_dir
 from slipguard.errors import UserError
+from slipguard.extras import need
+
+if TYPE_CHECKING:
+    import h5py
 from slipguard.tactile.labels import label_from_velocity
 
 PENN_DIR, SLIDE_DIR = "penn-haptics", "biotac-slide"
@@ -128,11 +131,19 @@ def base_meta(source: str, file: str, tared: bool, rectified: bool) -> dict[str,
 _H5_ERRORS = (OSError, KeyError, RuntimeError, ValueError)  # what h5py raises on corrupt files
 
 
+def _h5py():
+    """h5py, imported when a Penn file is read (the `data` extra)."""
+    need("h5py", "data", "reading the Penn HDF5 recordings")
+    import h5py
+
+    return h5py
+
+
 def _read_penn_array(group: h5py.Group, key: str, where: str) -> np.ndarray:
     if key not in group:
         raise RecordingError(f"{where}: has no {key!r} dataset")
     node = group[key]
-    if not isinstance(node, h5py.Dataset):
+    if not isinstance(node, _h5py().Dataset):
         raise RecordingError(f"{where}/{key}: is not a dataset")
     return node[()]
 
@@ -205,6 +216,7 @@ def _penn_trial(
 def iter_penn(path: Path | str) -> Iterator[dataset.Trial]:
     """Trials of one Penn haptics HDF5 file, group by group (sorted), finger_0 then finger_1."""
     path = Path(path)
+    h5py = _h5py()
     try:
         h5 = h5py.File(path, "r")
     except FileNotFoundError:

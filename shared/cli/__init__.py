@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from slipguard.errors import run_cli
+from slipguard.extras import MissingExtraError, need_extra
 
 # command: (module defining add_subcommand, one-line help shown by `slipguard --help`)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -40,7 +41,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                   "serve slip predictions from ONNX models, with hot swap"),
     "controller": ("slipguard.controller.service",
                    "run the eq. (11) grip stabilizer as a service, with its watchdog"),
-    "arm": ("slipguard.arm.service", "run the simulated PA-10 arm (pybullet) as a service"),
+    "arm": ("slipguard.arm.command",
+            "run the arm as a service: the simulated PA-10 (pybullet), or a real arm (ros2)"),
     "ros2-bridge": ("slipguard.ros2.service",
                     "bridge a ROS 2 graph on rmw_zenoh (BioTacHand in, TwistStamped out) and "
                     "the bus"),
@@ -57,6 +59,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
                    "grip-stabilization campaigns on the simulated rig (§3.6 fixed plane)"),
     "report": ("slipguard.experiments.report",
                "one Markdown report of the stored campaigns next to the paper's findings"),
+}  # fmt: skip
+
+
+# the optional extras (slipguard.extras) a command needs beyond the core install
+COMMAND_EXTRAS: dict[str, tuple[str, ...]] = {
+    "collect": ("sim",), "realism": ("sim", "train", "data"), "train": ("train",),
+    "evaluate": ("train", "data"), "bench": ("sim", "train"), "demo": ("sim", "train"),
+    "experiment": ("sim", "train", "data"), "report": ("data",),
 }  # fmt: skip
 
 
@@ -77,6 +87,8 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     wanted = _command_of(argv)
     loaded: set[str] = set()
     if wanted in COMMANDS:
+        for extra in COMMAND_EXTRAS.get(wanted, ()):
+            need_extra(extra, f"slipguard {wanted}")
         module = importlib.import_module(COMMANDS[wanted][0])
         module.add_subcommand(sub)
         loaded = set(sub.choices)
@@ -89,7 +101,12 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """`slipguard ...`: parse, import only the command asked for, run it (exit code)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser(argv).parse_args(argv)
+    try:
+        parser = build_parser(argv)
+    except MissingExtraError as err:
+        print(f"slipguard: error: {err}", file=sys.stderr)
+        return 2
+    args = parser.parse_args(argv)
     return run_cli(args.command, args.run, args)
 
 
