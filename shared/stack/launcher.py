@@ -26,6 +26,7 @@ import ctypes
 import os
 import queue
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -394,6 +395,42 @@ class Launcher:
                 p.wait()
 
 
+def refuse_taken_ports(plan: Plan) -> None:
+    """LaunchError when something already listens where the plan would listen: another stack
+    (its live services on this prefix named), or another program. Checked for explicit ports
+    (`--base-port`); free ports are free by construction."""
+    for node in plan.nodes:
+        for ep in node.bus.listen or ():
+            proto, _, address = ep.partition("/")
+            host, _, port = address.rpartition(":")
+            dial = LOOPBACK if host in ("0.0.0.0", "[::]") else host.strip("[]")
+            with contextlib.closing(socket.socket(socket.AF_INET6 if ":" in dial else
+                                                  socket.AF_INET)) as s:  # fmt: skip
+                s.settimeout(1.0)
+                if s.connect_ex((dial, int(port))) != 0:
+                    continue
+            live = _live_services(f"{proto}/{dial}:{port}", plan.prefix) if proto == "tcp" else []
+            if live:
+                raise LaunchError(
+                    f"{', '.join(live)} already live on {plan.prefix} at {ep}: another stack "
+                    "runs there; stop it, or start this one with another --rig or --base-port"
+                )
+            raise LaunchError(f"{ep} is taken by another program; choose another --base-port")
+
+
+def _live_services(ep: str, prefix: str) -> list[str]:
+    """The services whose liveliness tokens a zenoh node at `ep` knows under `prefix`."""
+    keys = Keys(prefix)
+    conf = BusConfig(name="launcher", prefix=prefix, mode="client", listen=(), connect=(ep,),
+                     connect_timeout_ms=2000).zenoh()  # fmt: skip
+    try:
+        with zenoh.open(conf) as session:
+            replies = session.liveliness().get(keys.alive(), timeout=2.0)
+            return sorted({keys.service_of_alive(str(r.ok.key_expr)) for r in replies if r.ok})
+    except zenoh.ZError:
+        return []  # not a zenoh node (or not one that takes clients)
+
+
 def run_stack(launcher: Launcher, timeout_s: float | None = None) -> int:
     """Start, wait until ready, supervise, stop; exit code 0 when every child stopped cleanly."""
     plan = launcher.plan
@@ -507,6 +544,8 @@ def _run_up(args: argparse.Namespace) -> int:
         for node in plan.nodes:
             print(" ".join(node.argv))
         return 0
+    if args.base_port:
+        refuse_taken_ports(plan)
     launcher = Launcher(plan, grace_s=args.grace, restarts=args.restarts)
     launcher.say(f"{len(stack.service)} services, {topology}, prefix {prefix}")
     return run_stack(launcher, args.timeout)

@@ -8,6 +8,7 @@ press Ctrl-C (SIGINT), then check that every child is gone.
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -237,6 +238,26 @@ def test_up_starts_the_stack_tools_see_it_and_ctrl_c_stops_everything(tmp_path, 
     assert rc == 0, "\n".join(up.lines)
     assert up.wait_for(r"stopped: ")[0]
     assert all(gone(pid) for pid in pids.values()), "a service outlived the launcher"
+
+
+def test_a_second_stack_on_the_ports_of_a_live_one_is_refused_naming_its_services(tmp_path):
+    (port,) = free_ports(1)
+    stack = write_stack(tmp_path / "stack.toml", heartbeat_rows(["hb1", "hb2"]))
+    first = Up("--stack", str(stack), "--rig", "t", "--router", "--base-port", str(port))
+    try:
+        first.wait_for(r"ready: ")
+        second = Up("--stack", str(stack), "--rig", "t", "--router", "--base-port", str(port))
+        rc = second.wait()
+    finally:
+        first.finish(signal.SIGINT)
+    text = "\n".join(second.lines)
+    assert rc == 2, text
+    assert f"hb1, hb2, router already live on slipguard/t at tcp/127.0.0.1:{port}" in text
+    with socket.create_server(("127.0.0.1", port)) as other:  # not zenoh at all
+        other.listen()
+        third = Up("--stack", str(stack), "--rig", "t", "--router", "--base-port", str(port))
+        assert third.wait() == 2
+    assert f"tcp/127.0.0.1:{port} is taken by another program" in "\n".join(third.lines)
 
 
 def test_status_shows_a_service_started_twice_on_one_prefix_and_fails(tmp_path):
