@@ -262,6 +262,13 @@ def test_a_train_run_resumes_keeping_what_was_trained_the_same_way(s3_model, dat
     other = ModelJob(card.name, make_feature("delta"), "forest", {**SMALL_FOREST,
                      "n_estimators": 7}, tau=5, strategy="S3", test_object="ball")  # fmt: skip
     assert already_trained(registry, other, data, seed=3) is None  # other parameters
+    from slipguard.predictor import classifiers
+
+    defaults = classifiers.FOREST_DEFAULTS
+    changed = {**defaults, "min_samples_leaf": defaults["min_samples_leaf"] + 1}
+    with pytest.MonkeyPatch.context() as mp:  # a new release changes a default the job omits
+        mp.setattr(classifiers, "FOREST_DEFAULTS", changed)
+        assert already_trained(registry, job, data, seed=3) is None
     before = (registry.model_dir(card.name) / "model.onnx").stat().st_mtime_ns
     (kept,) = train_to_registry([job], data, registry, seed=3, n_jobs=1, progress=False)
     assert kept == card

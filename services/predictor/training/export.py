@@ -355,6 +355,12 @@ def _params(name: str, est: BaseEstimator) -> dict[str, Any]:
     return {k: est.get_params()[k] for k in keys}
 
 
+def _built_params(job: ModelJob, seed: int) -> dict[str, Any]:
+    """The parameters a card records for `job` (as JSON reads them back)."""
+    est = make_classifier(job.classifier, seed=seed, **job.classifier_params)
+    return json.loads(json.dumps(_params(job.classifier, est)))
+
+
 def export_job(
     job: ModelJob, data: TrainingData, seed: int = 0, n_jobs: int | None = 2
 ) -> tuple[ModelCard, bytes]:
@@ -435,8 +441,9 @@ def already_trained(
     registry: Registry, job: ModelJob, data: TrainingData, seed: int
 ) -> ModelCard | None:
     """The registry's card of `job` if it was trained exactly so (dataset manifest and labels,
-    seed, feature, horizon, strategy, classifier and its given parameters) and its ONNX bytes
-    are intact; None otherwise (train it)."""
+    seed, feature, horizon, strategy, classifier and every parameter it is built with, the
+    defaults included: a changed default retrains) and its ONNX bytes are intact; None
+    otherwise (train it)."""
     directory = registry.model_dir(job.name)
     try:
         card = read_card(directory)
@@ -452,6 +459,6 @@ def already_trained(
         and card.horizon.frames == job.tau
         and card.feature == FeatureCard(**job.feature.card())
         and card.classifier.name == job.classifier
-        and all(card.classifier.params.get(k) == v for k, v in job.classifier_params.items())
+        and card.classifier.params == _built_params(job, seed)
     )
     return card if same else None
