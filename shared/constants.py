@@ -86,6 +86,7 @@ DQ_THRESH_M = 5e-5  # end-effector displacement per frame above which a contact 
 # crushed by a controller that keeps pressing. A force, not a Pdc count: tared Pdc saturates
 # (~450 counts at ~4 N) below the heavy objects' hold forces.
 PRESS_LIMIT_N = 10.0
+ISO_10218_REDUCED_SPEED_M_S = 0.25  # ISO 10218-1:2011 §5.6: collaborative reduced speed
 
 # delta of eq. (11), m/s: chosen once by `slipguard experiment delta` (calibration trials over
 # objects of different weight with a tau_f = 0 detector, §2.6); used for every feature and

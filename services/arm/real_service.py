@@ -3,10 +3,10 @@
 In: the controller's `<prefix>/controller/<finger>/cmd` (newest wins) and the robot's pose from
 `slipguard ros2-bridge` (`<prefix>/bridge/arm/state`). Every 10 ms out: the allowed twist on
 `<prefix>/arm/<finger>/twist` (the bridge sends it to the robot: only what passed the limits
-reaches it; a zero twist while no trial runs) and `<prefix>/arm/state` with that frame's seq. A
-trial starts with a TrialSpec query on `<prefix>/arm/trial`, where the robot stands; it ends on
-the controller's "done", at max_frames, or aborted when no command was taken for
-`command_lost_s`, published on `<prefix>/arm/result`.
+reaches it; after a trial it brakes to zero, then stays zero) and `<prefix>/arm/state` with
+that frame's seq. A trial starts with a TrialSpec query on `<prefix>/arm/trial`, where the
+robot stands; it ends on the controller's "done", at max_frames, or aborted when no command
+was taken (or no pose came) for `command_lost_s`, published on `<prefix>/arm/result`.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from slipguard.constants import FRAME_DT
 from slipguard.messages import ArmState, TrialSpec, VelocityCommand, decode
 
 log = logging.getLogger("slipguard.arm")
-IDLE = VelocityCommand(seq=0, stamp_ns=0, linear=[0.0, 0.0, 0.0], mode="idle")
 
 
 class RealArmService:
@@ -36,7 +35,7 @@ class RealArmService:
         self.key_state, self.key_result = keys.arm_state(), keys.trial_result()
         shell.subscribe(self.key_cmd, VelocityCommand, self.on_command, capacity=REALTIME_INBOX,
                         latest=True)  # fmt: skip
-        shell.subscribe(keys.bridge_arm_state(), ArmState, self.core.on_pose, latest=True)
+        shell.subscribe(keys.bridge_arm_state(), ArmState, self.on_pose, latest=True)
         shell.queryable(keys.trial("arm"), self.on_trial)
         shell.every(FRAME_DT, self.on_tick, "arm/tick")
         shell.state.update(backend="ros2", trial="-")
@@ -51,6 +50,9 @@ class RealArmService:
         log.info("trial %d on the real arm, model %s", spec.trial, spec.model)
         return spec
 
+    def on_pose(self, state: ArmState) -> None:
+        self.core.on_pose(state, time.monotonic_ns())
+
     def on_command(self, cmd: VelocityCommand) -> None:
         if refusal := self.core.on_command(cmd, time.monotonic_ns()):
             self.shell.counters.add(self.key_cmd, "refused")
@@ -58,13 +60,10 @@ class RealArmService:
 
     def on_tick(self) -> None:
         now = time.monotonic_ns()
-        out = self.core.tick(now)
-        if out is None:
-            self.shell.publish(self.key_twist, IDLE)
-            return
-        twist, state = out
+        twist, state = self.core.tick(now, time.time_ns())
         self.shell.publish(self.key_twist, twist)
-        self.shell.publish(self.key_state, state)
+        if state is not None:
+            self.shell.publish(self.key_state, state)
         if end := self.core.end(now):
             self.finish(end)
 
@@ -77,8 +76,7 @@ class RealArmService:
         if cut:
             self.shell.counters.add(self.key_cmd, "limited", sum(cut.values()))
             self.shell.state["limited"] = ", ".join(f"{k} {n}" for k, n in sorted(cut.items()))
-        self.shell.publish(self.key_twist, IDLE)  # the robot holds still from now
-        self.shell.publish(self.key_result, result)
+        self.shell.publish(self.key_result, result)  # the next ticks brake, then idle
         log.info("trial %d ended (%s) after %d frames", result.trial, end, result.frames)
 
     def close(self) -> None:

@@ -26,10 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from slipguard.config.stack import ArmConfig
-from slipguard.constants import FRAME_DT, PRESS_LIMIT_N
+from slipguard.constants import FRAME_DT, ISO_10218_REDUCED_SPEED_M_S, PRESS_LIMIT_N
 from slipguard.messages import VelocityCommand
-
-ISO_10218_REDUCED_SPEED_M_S = 0.25  # ISO 10218-1:2011 §5.6: collaborative reduced speed
 
 
 @dataclass(frozen=True)

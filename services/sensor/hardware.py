@@ -14,7 +14,9 @@ The service reads it on a thread of its own (reads block) and hands each frame t
 ROS 2 driver needs no class: `source = "ros2"` takes the frames `slipguard ros2-bridge`
 publishes. Either way `FrameStream` keeps the stream honest: a frame whose seq is not newer than
 the last one (late, duplicated) is dropped and counted late; a seq gap counts the frames the
-driver lost; no frame for `stall_ms` marks the driver stalled until frames come back.
+driver lost (one that then arrives late is late, not lost); a seq far below the last, or any
+lower seq after a stall, is a restarted driver and the stream goes on from it; no frame for
+`stall_ms` marks the driver stalled until frames come back.
 """
 
 from __future__ import annotations
@@ -67,14 +69,19 @@ def load_driver(spec: str, options: dict[str, Any]) -> FrameDriver:
         raise DriverError(f"sensor driver {spec!r} with driver_options {options}: {err}") from None
 
 
+RESTART_BACK = 100  # a seq this far below the last one (1 s of frames): the driver restarted
+MISSING_KEPT = 1000  # skipped seqs remembered, so one that arrives late is not counted lost
+
+
 @dataclass
 class StreamCounts:
     """What a stream of driver frames did so far."""
 
     taken: int = 0
-    late: int = 0  # not newer than the last frame taken: dropped
-    lost: int = 0  # seq numbers the driver skipped
+    late: int = 0  # not newer than the last frame taken (reordered, repeated): dropped
+    lost: int = 0  # seq numbers the driver skipped and never sent
     stalls: int = 0  # times no frame came for stall_ms
+    restarts: int = 0  # the driver's seq started over (after a stall, or far below the last)
 
 
 class FrameStream:
@@ -87,14 +94,28 @@ class FrameStream:
         self.last_seq: int | None = None
         self.last_ns: int | None = None  # when the last frame was taken
         self.stalled = False
+        self._missing: set[int] = set()  # recently skipped seqs
 
     def on_frame(self, frame: BioTacFrame, now_ns: int) -> list[BioTacFrame | SensorBaseline]:
         """The frame (and the baseline once the rest frames are in), or nothing if late."""
-        if self.last_seq is not None and frame.seq <= self.last_seq:
-            self.counts.late += 1
-            return []
-        if self.last_seq is not None:
-            self.counts.lost += frame.seq - self.last_seq - 1
+        last = self.last_seq
+        if last is not None and frame.seq <= last:
+            if self.stalled or frame.seq + RESTART_BACK < last:  # a restarted driver
+                self.counts.restarts += 1
+                self._missing.clear()
+                last = None
+            else:
+                self.counts.late += 1
+                if frame.seq in self._missing:  # counted lost when its successor came
+                    self._missing.discard(frame.seq)
+                    self.counts.lost -= 1
+                return []
+        if last is not None and frame.seq > last + 1:
+            self.counts.lost += frame.seq - last - 1
+            if frame.seq - last - 1 <= MISSING_KEPT:
+                self._missing.update(range(last + 1, frame.seq))
+                while len(self._missing) > MISSING_KEPT:
+                    self._missing.discard(min(self._missing))
         self.last_seq, self.last_ns, self.stalled = frame.seq, now_ns, False
         self.counts.taken += 1
         baseline = self.tare.push(frame)

@@ -114,6 +114,11 @@ class SensorService:
         self.shell.state["driver"] = "waiting"
 
     def on_driver_frame(self, frame: BioTacFrame) -> None:
+        try:  # a lab's driver builds frames in code: every constraint checked here, once
+            frame = msgspec.convert(msgspec.to_builtins(frame), BioTacFrame)
+        except (msgspec.ValidationError, TypeError, ValueError) as err:
+            self.shell.reject(self.key_frame, f"driver frame rejected: {err}")
+            return
         before = replace(self.stream.counts)
         for msg in self.stream.on_frame(frame, time.monotonic_ns()):
             if isinstance(msg, SensorBaseline):
@@ -142,7 +147,8 @@ class SensorService:
         c, state = self.stream.counts, self.shell.state
         if c.taken:
             state["driver"] = "stalled" if self.stream.stalled else "streaming"
-        state.update(taken=str(c.taken), late=str(c.late), lost=str(c.lost), stalls=str(c.stalls))
+        state.update(taken=str(c.taken), late=str(c.late), lost=str(c.lost), stalls=str(c.stalls),
+                     restarts=str(c.restarts))  # fmt: skip
 
     def close(self) -> None:
         if self.reader is not None:

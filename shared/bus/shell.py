@@ -422,6 +422,12 @@ class ServiceShell:
         pub.put(encode(message))
         self.counters.add(key, "published")
 
+    def reject(self, key: str, text: str) -> None:
+        """Count a message a handler refused (`rejected` on `key`) and log it, rate-limited."""
+        self.counters.add(key, "rejected")
+        self.counters.last_error = text
+        self._warn(key, "rejected", text)
+
     def count_late(self, key: str, n: int = 1) -> None:
         """Flag `n` messages on `key` as late (a service's own deadline logic)."""
         self.counters.add(key, "late", n)

@@ -19,7 +19,7 @@ import msgspec
 from msgspec import Meta
 
 from slipguard.config.files import load_config
-from slipguard.constants import PRESS_LIMIT_N, REST_FRAMES
+from slipguard.constants import ISO_10218_REDUCED_SPEED_M_S, PRESS_LIMIT_N, REST_FRAMES
 
 CLOCKS = ("lockstep", "realtime")
 SENSOR_SOURCES = ("sim", "replay", "driver", "ros2")
@@ -139,6 +139,16 @@ class BridgeConfig(_Section, frozen=True, kw_only=True):
     pose_topic: str = "ee_pose"  # geometry_msgs/PoseStamped in ("" = none)
     # the finger of each BioTacData.bt_position (0, 1, ...): the chunk of its frame key
     positions: list[str] = msgspec.field(default_factory=lambda: [DEFAULT_FINGER])
+    # a last line behind the arm's own limits: no twist faster than this reaches the robot
+    max_speed_m_s: Annotated[float, Meta(gt=0.0)] = ISO_10218_REDUCED_SPEED_M_S
+    max_angular_rad_s: Annotated[float, Meta(gt=0.0)] = 1.0
+
+    def __post_init__(self) -> None:
+        for field in ("biotac_topic", "twist_topic"):
+            if not getattr(self, field):
+                raise ValueError(f"bridge {field} is empty; name the ROS 2 topic")
+        if not self.positions:
+            raise ValueError("bridge positions is empty; name the finger of bt_position 0")
 
 
 class StackConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):

@@ -2,9 +2,10 @@
 
 - `biotac_sensors/BioTacHand` -> one BioTacFrame per finger (bt_position names the finger; the
   header's stamp and frame id, the driver's sequence number and each sensor's serial carried);
-- the arm's allowed twist (a VelocityCommand after the arm's limits, services/arm/real.py) ->
-  `geometry_msgs/TwistStamped` for MoveIt Servo or a ros2_control velocity controller (a zero
-  twist in safe mode, whatever the command says);
+- the arm's allowed twist (a VelocityCommand after the arm's limits and braking,
+  services/arm/real.py) -> `geometry_msgs/TwistStamped` for MoveIt Servo or a ros2_control
+  velocity controller; a last cap on speed and angular speed behind the arm's limits (a twist
+  put on the key by anyone else still cannot go faster);
 - `geometry_msgs/PoseStamped` -> ArmState (tip velocity from successive poses; a pose topic has
   no joints, so they are zeros).
 No I/O and no clock: the shell passes the time a twist is sent.
@@ -16,7 +17,9 @@ import hashlib
 from typing import Any
 
 import msgspec
+import numpy as np
 
+from slipguard.constants import ISO_10218_REDUCED_SPEED_M_S
 from slipguard.messages import ArmState, BioTacFrame, VelocityCommand
 from slipguard.ros2.graph import Ros2FormatError, decode_attachment, encode_attachment
 from slipguard.ros2.types import (
@@ -30,8 +33,6 @@ from slipguard.ros2.types import (
     time_ns,
 )
 
-SAFE_MODE = "safe"  # the controller's hold-still mode: the servo gets a zero twist
-
 
 def gid_of(zid: str, entity_id: int) -> bytes:
     """A stable 16-byte publisher gid for an entity of this session (rmw_zenoh's size)."""
@@ -41,10 +42,19 @@ def gid_of(zid: str, entity_id: int) -> bytes:
 class BridgeCore:
     """Translates one hand's frames, one arm's pose and the controller's commands."""
 
-    def __init__(self, positions: list[str], twist_frame: str, twist_gid: bytes) -> None:
+    def __init__(
+        self,
+        positions: list[str],
+        twist_frame: str,
+        twist_gid: bytes,
+        max_speed: float = ISO_10218_REDUCED_SPEED_M_S,
+        max_angular: float = 1.0,
+    ) -> None:
         self.positions = list(positions)  # finger name of bt_position 0, 1, ...
         self.twist_frame = twist_frame
         self.twist_gid = twist_gid
+        self.max_speed, self.max_angular = max_speed, max_angular
+        self.capped = 0  # twists the last cap cut (the arm's limits should have already)
         self.hands = 0  # BioTacHand messages taken (the seq when a sample has no attachment)
         self.twists = 0  # TwistStamped sent (their attachment's sequence number)
         self._pose: tuple[int, list[float]] | None = None  # last pose: stamp ns, position
@@ -72,10 +82,9 @@ class BridgeCore:
         return out
 
     def on_command(self, cmd: VelocityCommand, now_ns: int) -> tuple[bytes, bytes]:
-        """CDR TwistStamped of a command (zero in safe mode) and its rmw_zenoh attachment."""
-        zero = [0.0, 0.0, 0.0]
-        safe = cmd.mode == SAFE_MODE
-        linear, angular = (zero, zero) if safe else (cmd.linear, cmd.angular)
+        """CDR TwistStamped of the arm's allowed twist (capped) and its rmw_zenoh attachment."""
+        linear = self._capped(cmd.linear, self.max_speed)
+        angular = self._capped(cmd.angular, self.max_angular)
         header = msg("std_msgs/msg/Header", stamp=time_msg(cmd.stamp_ns), frame_id=self.twist_frame)
         twist = msg("geometry_msgs/msg/Twist", linear=_vector3(linear), angular=_vector3(angular))
         payload = encode(msg(TWIST_STAMPED, header=header, twist=twist), TWIST_STAMPED)
@@ -98,6 +107,14 @@ class BridgeCore:
                   "tip_orientation": [float(q.x), float(q.y), float(q.z), float(q.w)],
                   "tip_velocity": velocity}  # fmt: skip
         return _strict(ArmState, fields)
+
+    def _capped(self, v: list[float], cap: float) -> list[float]:
+        x = np.nan_to_num(np.asarray(v, float), nan=0.0, posinf=0.0, neginf=0.0)
+        n = float(np.linalg.norm(x))
+        if n <= cap:
+            return x.tolist()
+        self.capped += 1
+        return (x * (cap / n)).tolist()
 
 
 def _vector3(v: list[float]) -> Any:

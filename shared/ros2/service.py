@@ -5,7 +5,7 @@ In: a BioTac driver's `biotac_sensors/BioTacHand` (BIOTAC_TOPIC), the arm's end-
 frame` (BioTacFrame, one per finger by bt_position) and `<prefix>/bridge/arm/state` (ArmState).
 The arm's allowed twist `<prefix>/arm/<finger>/twist` (the arm service with `backend = "ros2"`,
 after its limits: never the controller's raw command) goes out as `geometry_msgs/TwistStamped`
-on TWIST_TOPIC (zero in safe mode), for MoveIt Servo or a ros2_control velocity controller.
+on TWIST_TOPIC, capped once more, for MoveIt Servo or a ros2_control velocity controller.
 Keys, attachments and the liveliness tokens that make `ros2 node list` / `ros2 topic list`
 see the bridge follow rmw_zenoh's design document (docs/ros2.md). Connect it to the router the
 ROS 2 side uses (rmw_zenohd listens on tcp/localhost:7447): `--connect tcp/localhost:7447`.
@@ -35,23 +35,25 @@ class BridgeService:
 
     def __init__(self, shell: ServiceShell, config: StackConfig) -> None:
         b = config.bridge
-        self.shell, self.keys = shell, shell.keys
+        self.shell, self.keys, self.finger = shell, shell.keys, b.finger
         zid = str(shell.session.zid())
-        self.core = BridgeCore(b.positions, b.twist_frame, gid_of(zid, TWIST_ID))
+        self.core = BridgeCore(b.positions, b.twist_frame, gid_of(zid, TWIST_ID),
+                               b.max_speed_m_s, b.max_angular_rad_s)  # fmt: skip
         node = Node(b.domain_id, zid, b.node, b.namespace)
         key = {t: topic_key(b.domain_id, topic, t, b.namespace)
                for t, topic in ((BIOTAC_HAND, b.biotac_topic), (TWIST_STAMPED, b.twist_topic),
                                 (POSE_STAMPED, b.pose_topic)) if topic}  # fmt: skip
         self.twist_key = key[TWIST_STAMPED]
-        cap, realtime = inbox_capacity(config.clock), config.clock == "realtime"
+        cap = inbox_capacity(config.clock)
         shell.subscribe_raw(key[BIOTAC_HAND], self.on_hand, capacity=cap)
+        # newest wins in either clock: the robot never works through a backlog of twists
         shell.subscribe(self.keys.arm_twist(b.finger), VelocityCommand, self.on_command,
-                        capacity=cap, latest=realtime)  # fmt: skip
+                        capacity=cap, latest=True)  # fmt: skip
         tokens = [node.token(),
                   node.endpoint_token(HAND_ID, "MS", b.biotac_topic, BIOTAC_HAND),
                   node.endpoint_token(TWIST_ID, "MP", b.twist_topic, TWIST_STAMPED)]  # fmt: skip
         if POSE_STAMPED in key:
-            shell.subscribe_raw(key[POSE_STAMPED], self.on_pose, capacity=cap, latest=realtime)
+            shell.subscribe_raw(key[POSE_STAMPED], self.on_pose, capacity=cap, latest=True)
             tokens.append(node.endpoint_token(POSE_ID, "MS", b.pose_topic, POSE_STAMPED))
         for token in tokens:
             shell.declare_token(token)
@@ -65,8 +67,11 @@ class BridgeService:
         self.shell.publish(self.keys.bridge_arm_state(), self.core.on_pose(payload, attachment))
 
     def on_command(self, cmd: VelocityCommand) -> None:
+        capped = self.core.capped
         payload, attachment = self.core.on_command(cmd, time.time_ns())
         self.shell.publish_raw(self.twist_key, payload, attachment)
+        if self.core.capped > capped:
+            self.shell.counters.add(self.keys.arm_twist(self.finger), "limited")
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:

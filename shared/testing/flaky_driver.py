@@ -2,14 +2,16 @@
 
 It sends rest frames at `rate_hz` with its own seq, and on schedule: skips seqs (`skip`), sends
 an old frame again after a newer one (`late`), repeats a frame (`duplicate`), goes silent for
-`stall_s` before frame `stall_at`, and finally fails (`fail_after`: its read raises) or just
-stops sending. It stands in for a lab's Cheetah or serial driver in tests
-(tests/sensor/test_hardware.py) and shows what such a class looks like.
+`stall_s` before frame `stall_at`, sends impossible counts (`bad`), and finally fails
+(`fail_after`: its read raises) or just stops sending. It stands in for a lab's Cheetah or
+serial driver in tests (tests/sensor/test_hardware.py) and shows what such a class looks like.
 """
 
 from __future__ import annotations
 
 import time
+
+import msgspec
 
 from slipguard.messages import BioTacFrame
 from slipguard.testing.heartbeat import rest_frame
@@ -28,11 +30,13 @@ class FlakyDriver:
         stall_at: int = -1,
         stall_s: float = 0.0,
         fail_after: bool = False,
+        bad: list[int] | None = None,
     ) -> None:
         self.schedule = self._schedule(frames, set(skip or ()), set(late or ()),
                                        set(duplicate or ()))  # fmt: skip
         self.period_s, self.stall_at, self.stall_s = 1.0 / rate_hz, stall_at, stall_s
         self.fail_after = fail_after
+        self.bad = set(bad or ())  # seqs sent with a Pdc over the 12-bit ADC (a broken read)
         self.opened = self.closed = False
         self._next = 0
         self._due = 0.0
@@ -74,7 +78,10 @@ class FlakyDriver:
         time.sleep(max(wait, 0.0))
         self._due += self.period_s
         self._next += 1
-        return rest_frame(seq, time.time_ns(), sensor_id="flaky")
+        frame = rest_frame(seq, time.time_ns(), sensor_id="flaky")
+        if seq in self.bad:  # as a driver's code builds it: no constraint checked
+            frame = BioTacFrame(**{**msgspec.structs.asdict(frame), "pdc": 5000})
+        return frame
 
     def close(self) -> None:
         self.closed = True

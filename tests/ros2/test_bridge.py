@@ -63,7 +63,7 @@ def test_a_sensor_without_a_finger_or_out_of_range_counts_is_refused_by_name():
         BridgeCore(["index"], "base_link", GID).on_hand(hand_bytes(0, fingers), None)
 
 
-def test_a_command_becomes_a_twist_and_safe_mode_a_zero_twist():
+def test_the_arms_twist_becomes_a_twist_stamped_capped_once_more():
     core = BridgeCore(["index"], "base_link", GID)
     cmd = VelocityCommand(seq=3, stamp_ns=30_000_000, linear=[0.0, 0.0, 0.02],
                           angular=[0.0, 0.1, 0.0], mode="stabilize")  # fmt: skip
@@ -71,14 +71,12 @@ def test_a_command_becomes_a_twist_and_safe_mode_a_zero_twist():
     twist = t.decode(payload, t.TWIST_STAMPED)
     assert (twist.twist.linear.z, twist.twist.angular.y) == (0.02, 0.1)
     assert twist.header.frame_id == "base_link" and t.time_ns(twist.header.stamp) == 30_000_000
-    assert decode_attachment(att) == (1, 123, GID)
-    safe = t.decode(
-        core.on_command(
-            VelocityCommand(seq=4, stamp_ns=0, linear=[0.3, 0.0, 0.0], mode="safe"), 124
-        )[0],
-        t.TWIST_STAMPED,
-    )
-    assert [safe.twist.linear.x, safe.twist.angular.z] == [0.0, 0.0]
+    assert decode_attachment(att) == (1, 123, GID) and core.capped == 0
+    forged = VelocityCommand(seq=4, stamp_ns=0, linear=[3.0, 4.0, 0.0], angular=[0.0, 0.0, 9.0])
+    out = t.decode(core.on_command(forged, 124)[0], t.TWIST_STAMPED).twist
+    assert np.hypot(out.linear.x, out.linear.y) == pytest.approx(0.25)  # ISO 10218-1
+    assert (out.linear.x / out.linear.y, out.angular.z) == (pytest.approx(0.75), 1.0)
+    assert core.capped == 2
 
 
 def test_poses_give_the_tip_velocity():
@@ -157,6 +155,7 @@ def test_the_bridge_process_between_a_ros2_driver_and_a_servo(tmp_path):
                         )
                     ),
                 )
+                twists.wait(k + 1)  # newest wins: one at a time, or the older are superseded
             out = twists.wait(3)
             assert [t.decode(p, t.TWIST_STAMPED).twist.linear.z for p, _ in out] == [
                 0.0, 0.01, 0.02]  # fmt: skip

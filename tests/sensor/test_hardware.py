@@ -28,7 +28,20 @@ def test_the_stream_drops_late_and_repeated_frames_and_counts_skipped_ones():
     assert [type(m) for m in out[2]][-1] is SensorBaseline  # after the third frame, once
     assert sum(isinstance(m, SensorBaseline) for msgs in out for m in msgs) == 1
     c = stream.counts
-    assert (c.taken, c.late, c.lost) == (6, 2, 1)
+    assert (c.taken, c.late, c.lost) == (6, 2, 0)  # 3 came late (after 4): late, not lost
+
+
+def test_a_driver_whose_seq_starts_over_is_followed_not_silenced():
+    stream = FrameStream(rest_frames=1, stall_ms=100)
+    for seq in range(300):
+        stream.on_frame(rest_frame(seq, 0), now_ns=seq)
+    assert stream.on_frame(rest_frame(5, 0), now_ns=300)  # 295 below the last: a restart
+    assert stream.on_frame(rest_frame(6, 0), now_ns=301)
+    assert stream.on_frame(rest_frame(3, 0), now_ns=302) == []  # a little below: late
+    stream.check(10**9)  # stalled
+    assert stream.on_frame(rest_frame(0, 0), now_ns=10**9)  # after a stall, any lower seq
+    c = stream.counts
+    assert (c.restarts, c.late, c.lost, c.taken) == (2, 1, 0, 303)
 
 
 def test_a_stall_is_seen_after_stall_ms_counted_once_and_ends_with_the_next_frame():
@@ -80,7 +93,7 @@ def sensor_health(listener: Listener) -> Health:
 
 def test_the_sensor_process_reads_a_misbehaving_driver_and_says_what_it_did(tmp_path):
     config = write_config(tmp_path / "stack.toml", frames=300, skip=[50, 51], late=[100],
-                          duplicate=[120], stall_at=200, stall_s=0.5)  # fmt: skip
+                          duplicate=[120], stall_at=200, stall_s=0.5, bad=[150])  # fmt: skip
     with Sensor("--config", config) as sensor, Listener(sensor) as listener:
         assert wait_until(lambda: sensor_health_or_none(listener, "stalls", "2"), 3 * WAIT_S), (
             sensor.log()
@@ -90,11 +103,15 @@ def test_the_sensor_process_reads_a_misbehaving_driver_and_says_what_it_did(tmp_
         baselines = listener.query_baseline()
         assert sensor.interrupt() == 0, sensor.log()
     s = health.state
-    # 300 seqs, 2 never sent, 1 sent after its successor, 1 sent twice
-    assert (s["taken"], s["late"], s["lost"], s["driver"]) == ("297", "2", "3", "stalled")
+    # 300 seqs: 2 never sent, 1 sent after its successor, 1 sent twice, 1 with an impossible
+    # Pdc (rejected, so lost to the stream too)
+    assert (s["taken"], s["late"], s["lost"], s["driver"]) == ("296", "2", "3", "stalled")
     frame_key = listener.keys.frame(FINGER)
-    assert health.keys[frame_key].late == 2 and health.keys[frame_key].dropped == 3
-    assert seqs == sorted(set(seqs)) and {50, 51, 100}.isdisjoint(seqs)  # in order, once each
+    counted = health.keys[frame_key]
+    # dropped counts gaps as they are seen (50, 51, 150, and 100 before it came late); the
+    # state's lost, the frames that never made it
+    assert (counted.late, counted.dropped, counted.rejected) == (2, 4, 1)
+    assert seqs == sorted(set(seqs)) and {50, 51, 100, 150}.isdisjoint(seqs)  # in order, once
     assert len(seqs) >= 250, len(seqs)  # the test joins while the driver already streams
     assert [b.frames for b in baselines] == [REST] and baselines[0].sensor_id == "flaky"
     log = sensor.log()
