@@ -16,7 +16,8 @@ ENV PYTHONUNBUFFERED=1 \
 
 WORKDIR /opt/slipguard
 # The dependencies first, from pyproject.toml alone: a change to the code reuses this layer.
-# pybullet, onnxruntime, h5py, ... install from manylinux wheels on x86_64 (no compiler needed).
+# pybullet, onnxruntime, ... install from manylinux wheels on x86_64 (no compiler needed). The
+# image has no h5py: replaying the Penn HDF5 files needs `pip install 'slipguard[data]'`.
 COPY pyproject.toml README.md ./
 # The core and the `sim` extra (the simulated arm); training stays on the lab's workstation.
 RUN python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(p['dependencies'] + p['optional-dependencies']['sim']))" > /tmp/requirements.txt \

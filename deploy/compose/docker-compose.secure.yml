@@ -10,7 +10,9 @@
 # certificates under /etc/slipguard/secure: on the host, make a second directory with
 # --router tls/127.0.0.1:7447, or edit the paths). Keep deploy/compose/secure/ out of git.
 # Each container gets only the CA certificate and its own identity's files, never ca-key.pem or
-# another identity's key: a compromised container can speak only as itself.
+# another identity's key: a compromised container can speak only as itself. The access control
+# names the prefix `secure init` was given: SLIPGUARD_RIG must name the same rig, or the router
+# refuses every service's messages.
 
 services:
   router:

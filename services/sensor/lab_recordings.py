@@ -3,13 +3,15 @@
 - rosbag2 (read by rosbags): a `biotac_sensors/msg/BioTacHand` topic (one trial per finger,
   bt_position) and, optionally, a `geometry_msgs/msg/PoseStamped` end-effector topic. Frames are
   stamped by their header; the pose is interpolated onto those stamps (orientation
-  renormalised). Each topic is found by its type, or named when a bag has several.
+  renormalised; frames outside the pose's time span are "slip unknown"). Each topic is found by
+  its type, or named when a bag has several.
 - CSV (`LAB_CSV_COLUMNS`, a header row, one frame a row): `t` (s), raw counts `e1`..`e19`,
   `pac1`..`pac22`, `pdc`, `tdc`, `tac`, and optionally the end effector `x`, `y`, `z` (m).
 
 Counts are raw; the rest baseline is the per-channel median of the first REST_BASELINE_FRAMES
 (100) frames, checked to be contact-free. With a pose, frames are labelled by §3.3 (the paper's
-end-effector motion; `train --labels tangential` can relabel from the stored orientation).
+end-effector motion over one 10 ms frame, from the recording's own stamps; `train --labels
+tangential` can relabel from the stored orientation).
 Without one, contact frames are "slip unknown". Every problem is a RecordingError naming the file.
 """
 
@@ -23,6 +25,7 @@ import numpy as np
 from slipguard.constants import (
     DQ_THRESH_M,
     FEATURE_SIZE,
+    FRAME_DT,
     LABEL_NO_CONTACT,
     LABEL_UNKNOWN,
     N_ELECTRODES,
@@ -57,12 +60,18 @@ def _trial(where: str, trial_id: str, source: str, stamps_s: np.ndarray, counts:
     e, pac = counts[:, :N_ELECTRODES], counts[:, N_ELECTRODES : N_ELECTRODES + PAC_PER_FRAME]
     pdc, tdc, tac = (counts[:, i] for i in (-3, -2, -1))
     tared_pdc = pdc - baseline[-3]
+    unknown = np.where(tared_pdc < P_THRESH_COUNTS, LABEL_NO_CONTACT, LABEL_UNKNOWN)
     if tip is None:
-        label = np.where(tared_pdc < P_THRESH_COUNTS, LABEL_NO_CONTACT, LABEL_UNKNOWN)
-        labels = "-1 no contact, -2 contact (slip unknown)"
-    else:
-        dq = np.linalg.norm(np.diff(tip, axis=0, prepend=tip[:1]), axis=1)
+        label, labels = unknown, "-1 no contact, -2 contact (slip unknown)"
+    else:  # §3.3 on the motion over one 10 ms frame, whatever the recording's own rate
+        dt = np.diff(stamps_s, prepend=stamps_s[0] - FRAME_DT)
+        step = np.linalg.norm(np.diff(tip, axis=0, prepend=tip[:1]), axis=1)
+        dq = np.where(dt > 0, step * FRAME_DT / np.where(dt > 0, dt, 1.0), 0.0)
         label, labels = label_from_displacement(tared_pdc, dq), "paper"
+        outside = extra.get("frames_outside_pose")
+        if outside is not None:  # no pose there: the motion is not known
+            label = np.where(outside, unknown, label)
+            extra["frames_outside_pose"] = int(outside.sum())
     meta = base_meta(source, where, tared=False, rectified=False) | {
         "id": trial_id, "object": extra.pop("object", "unknown"), "labels": labels,
         "dq_thresh_m": DQ_THRESH_M if tip is not None else None,
@@ -136,7 +145,15 @@ def import_rosbag(
         frames: dict[int, list] = {}
         stamps: dict[int, list[int]] = {}
         pose_t, pose_p, pose_q = [], [], []
-        for conn, _t, raw in reader.messages(connections=hands + poses):
+        messages = reader.messages(connections=hands + poses)
+        while True:
+            try:
+                conn, _t, raw = next(messages)
+            except StopIteration:
+                break
+            except Exception as err:  # a corrupt chunk or row: rosbags' own errors
+                why = f"{type(err).__name__}: {err}"
+                raise RecordingError(f"{path}: unreadable bag data ({why})") from None
             try:
                 msg = decode(raw, conn.msgtype)
             except Ros2TypeError as err:
@@ -163,14 +180,19 @@ def import_rosbag(
             np.asarray(frames[position])[order], f"{path}: bt_position {position}"
         )
         tip = orientation = None
-        if pose_t:  # seconds from the first frame: float64 keeps ns there, not at 1.7e9 s
-            ts, pt = (t - t[0]) / 1e9, (np.asarray(pose_t, np.int64) - t[0]) / 1e9
-            tip = resample(ts, pt, np.asarray(pose_p), f"{path}: pose")
-            q = resample(ts, pt, np.asarray(pose_q), f"{path}: pose")
-            orientation = q / np.linalg.norm(q, axis=1, keepdims=True)
         extra = {"object": object_name, "bt_position": position,
                  "biotac_topic": hands[0].topic, "pose_topic": poses[0].topic if poses else None,
                  "start_ns": int(t[0])}  # fmt: skip
+        if pose_t:  # seconds from the first frame: float64 keeps ns there, not at 1.7e9 s
+            by_time = np.argsort(pose_t, kind="stable")  # log order need not be stamp order
+            ts = (t - t[0]) / 1e9
+            pt = (np.asarray(pose_t, np.int64)[by_time] - t[0]) / 1e9
+            keep = np.concatenate([[True], np.diff(pt) > 0])  # one pose per stamp
+            pt = pt[keep]
+            tip = resample(ts, pt, np.asarray(pose_p)[by_time][keep], f"{path}: pose")
+            q = resample(ts, pt, np.asarray(pose_q)[by_time][keep], f"{path}: pose")
+            orientation = q / np.linalg.norm(q, axis=1, keepdims=True)
+            extra["frames_outside_pose"] = (ts < pt[0]) | (ts > pt[-1])
         trial_id, seconds = f"rosbag/{path.name}/{position}", (t - t[0]) / 1e9
         trials.append(_trial(str(path), trial_id, "rosbag2", seconds, counts, tip, orientation,
                              extra))  # fmt: skip

@@ -17,6 +17,7 @@ from pathlib import Path
 import msgspec
 
 from slipguard.bus.keys import Keys
+from slipguard.errors import UserError
 from slipguard.experiments.campaigns import trace_arrays
 from slipguard.experiments.stats import exit_timing
 from slipguard.messages import TrialSpec
@@ -43,6 +44,8 @@ def run(args: argparse.Namespace) -> int:
     keys = Keys(tool_prefix(args))
     with tool_session(args) as session:
         models = args.model or [c.name for c in list_models(session, keys, timeout=TIMEOUT_S)]
+        if not models:
+            raise UserError(f"the predictor on {keys.prefix} serves no model: nothing to follow")
         driver = StackDriver(session, keys, record="controller")
         results, timings = [], []
         try:

@@ -4,8 +4,6 @@ The attack of issue 14: a valid model that (almost) never says slip, its card cl
 Real forests trained on the quick dataset, real ONNX, the validation child as a real process.
 """
 
-import dataclasses
-
 import numpy as np
 import pytest
 from msgspec.structs import replace
@@ -31,6 +29,17 @@ FOREST = {"n_estimators": 10, "max_leaf_nodes": 64}
 
 
 @pytest.fixture(scope="module")
+def check_set(quick_dataset, tmp_path_factory):
+    """The quick dataset's held-out (test split) trials: data the models never trained on."""
+    from slipguard.data.dataset import load_dataset, write_dataset
+
+    out = tmp_path_factory.mktemp("check") / "held-out"
+    write_dataset(out, [t for t in load_dataset(quick_dataset) if t.meta["split"] == "test"],
+                  "check")  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="module")
 def honest_and_liar(quick_dataset):
     """An honest delta forest, and one fitted on labels that are all static but one frame
     (it never says slip) whose card claims F 0.946: both at tau_f 5, one name."""
@@ -47,10 +56,10 @@ def honest_and_liar(quick_dataset):
 
 
 def test_an_honest_model_passes_and_a_model_that_never_says_slip_is_refused(
-    honest_and_liar, quick_dataset
+    honest_and_liar, check_set
 ):
     honest, liar = honest_and_liar
-    check = CheckSet(quick_dataset, 0.5)
+    check = CheckSet(check_set, 0.5)
     good = check.check(SlipModel(*honest, source="swap honest"))
     assert good.f1 >= 0.5 and 0 < good.n_slip < good.n_frames
     core = PredictorCore([SlipModel(*honest)], check=check)
@@ -72,10 +81,10 @@ def test_without_a_check_set_the_liar_is_served_as_before(honest_and_liar):
 
 
 def test_the_validation_child_scores_the_swap_and_its_refusal_keeps_its_class(
-    honest_and_liar, quick_dataset
+    honest_and_liar, check_set
 ):
     honest, liar = honest_and_liar
-    check = CheckSet(quick_dataset, 0.5)
+    check = CheckSet(check_set, 0.5)
     validate_in_child(ModelSwap(card=encode_card(honest[0]), onnx=honest[1]), "swap h", check)
     with pytest.raises(ModelQualityError, match="swap l: F-score 0.0"):
         validate_in_child(ModelSwap(card=encode_card(liar[0]), onnx=liar[1]), "swap l", check)
@@ -84,12 +93,12 @@ def test_the_validation_child_scores_the_swap_and_its_refusal_keeps_its_class(
         core.prepare(encode_card(liar[0]), liar[1], isolate=True)
 
 
-def test_a_bar_above_what_the_honest_model_reaches_refuses_it_too(honest_and_liar, quick_dataset):
+def test_a_bar_above_what_the_honest_model_reaches_refuses_it_too(honest_and_liar, check_set):
     honest, _ = honest_and_liar
-    f1 = CheckSet(quick_dataset, 0.0).check(SlipModel(*honest)).f1
+    f1 = CheckSet(check_set, 0.0).check(SlipModel(*honest)).f1
     assert f1 < 1.0
     with pytest.raises(ModelQualityError, match=f"F-score {f1:.3f}"):
-        CheckSet(quick_dataset, min(1.0, f1 + 1e-3)).check(SlipModel(*honest))
+        CheckSet(check_set, min(1.0, f1 + 1e-3)).check(SlipModel(*honest))
 
 
 def test_a_missing_check_set_or_a_bad_bar_is_a_one_line_error(tmp_path):
@@ -99,17 +108,14 @@ def test_a_missing_check_set_or_a_bad_bar_is_a_one_line_error(tmp_path):
         CheckSet(tmp_path, 1.5)
 
 
-def test_real_recordings_without_labels_cannot_score_a_model(honest_and_liar, tmp_path):
-    """A check set must be labelled trials; an imported real recording is not one."""
-    from slipguard.data.dataset import load_dataset, write_dataset
+def test_recordings_without_slip_labels_cannot_score_a_model(honest_and_liar, real_root, tmp_path):
+    """A check set needs static and slip labels; a real Penn recording (contact, slip unknown)
+    is refused with the reason."""
+    from slipguard.data.dataset import write_dataset
+    from slipguard.sensor.importers import PENN_DIR, iter_penn
 
     honest, _ = honest_and_liar
-    trials = load_dataset(honest[0].training.dataset.path)[:1]
-    out = tmp_path / "unlabelled"
-    write_dataset(out, [without_split(t) for t in trials], "test")
-    with pytest.raises(ModelQualityError, match="cannot score on the check set: trial"):
-        CheckSet(out, 0.5).check(SlipModel(*honest, source="swap h"))
-
-
-def without_split(trial):
-    return dataclasses.replace(trial, meta={k: v for k, v in trial.meta.items() if k != "split"})
+    penn = next(iter_penn(sorted((real_root / PENN_DIR).glob("*.h5"))[0]))
+    write_dataset(tmp_path / "penn", [penn], "real")
+    with pytest.raises(ModelQualityError, match="has no frame with a slip label"):
+        CheckSet(tmp_path / "penn", 0.5).check(SlipModel(*honest, source="swap h"))

@@ -39,9 +39,12 @@ def tip_at(k: int) -> tuple[float, float, float]:
     return (max(k - SLIDE_FROM, 0) * 1e-3, 0.0, 0.3)
 
 
-def write_bag(path, penn, storage, *, pose=True, hand_topics=("/biotac_pub",)):
+def write_bag(path, penn, storage, *, pose=True, hand_topics=("/biotac_pub",), shuffle=False):
+    """A bag of the Penn counts as BioTacHand at 100 Hz and a 50 Hz pose (`shuffle`: the poses
+    logged in a random order, after the hands)."""
     first, second, n = penn
     store = t.typestore()
+    late_poses = []
     with Writer(path, version=9, storage_plugin=storage) as w:
         hands = [w.add_connection(topic, t.BIOTAC_HAND, typestore=store) for topic in hand_topics]
         poses = w.add_connection("/ee_pose", t.POSE_STAMPED, typestore=store) if pose else None
@@ -75,7 +78,12 @@ def write_bag(path, penn, storage, *, pose=True, hand_topics=("/biotac_pub",)):
                           orientation=t.msg("geometry_msgs/msg/Quaternion", x=0.0, y=0.0,
                                             z=0.0, w=1.0))  # fmt: skip
                 msg = t.msg(t.POSE_STAMPED, header=header, pose=p)
-                w.write(poses, ns, t.encode(msg, t.POSE_STAMPED))
+                late_poses.append((ns, t.encode(msg, t.POSE_STAMPED)))
+                if not shuffle:
+                    w.write(poses, *late_poses.pop())
+        order = np.random.default_rng(0).permutation(len(late_poses))
+        for i in order:  # logged late and in any order: the header stamps tell the time
+            w.write(poses, T0 + n * 10_000_000 + int(i), late_poses[i][1])
     return path
 
 
@@ -93,11 +101,14 @@ def test_a_bag_becomes_one_labelled_trial_per_finger(penn, tmp_path, storage):
     np.testing.assert_allclose(trials[0].tip_position[:-1], tip[:-1], rtol=0, atol=1e-9)
     tared = trials[0].pdc.astype(float) - trials[0].baseline[-3]
     contact = tared >= im.P_THRESH_COUNTS
-    moving = (np.arange(n) > SLIDE_FROM) & (np.arange(n) < n - 1)  # the last: pose held
+    inside = np.arange(n) < n - 1  # the last frame comes after the last pose: motion unknown
+    moving = (np.arange(n) > SLIDE_FROM) & inside
     label = trials[0].label
     assert (label[~contact] == LABEL_NO_CONTACT).all()
-    assert (label[contact & ~moving] == LABEL_STATIC).all()
+    assert (label[contact & ~moving & inside] == LABEL_STATIC).all()
     assert (label[contact & moving] == LABEL_SLIP).all() and (contact & moving).any()
+    assert label[-1] == (LABEL_UNKNOWN if contact[-1] else LABEL_NO_CONTACT)
+    assert trials[0].meta["frames_outside_pose"] == 1
 
 
 def test_without_a_pose_contact_is_slip_unknown_and_a_bad_bag_is_one_line(penn, tmp_path):
@@ -115,6 +126,27 @@ def test_without_a_pose_contact_is_slip_unknown_and_a_bad_bag_is_one_line(penn, 
     (tmp_path / "junk").mkdir()
     with pytest.raises(im.RecordingError, match="not a readable rosbag2"):
         import_rosbag(tmp_path / "junk")
+
+
+def test_poses_logged_out_of_order_give_the_same_trial(penn, tmp_path):
+    ordered = import_rosbag(write_bag(tmp_path / "a", penn, StoragePlugin.MCAP))
+    shuffled = import_rosbag(write_bag(tmp_path / "b", penn, StoragePlugin.MCAP, shuffle=True))
+    np.testing.assert_array_equal(shuffled[0].tip_position, ordered[0].tip_position)
+    np.testing.assert_array_equal(shuffled[0].label, ordered[0].label)
+
+
+def test_labels_use_the_motion_over_10_ms_whatever_the_recording_rate(penn, tmp_path):
+    """At 200 Hz a row moves 40 um, under the paper's 50 um per frame: per 10 ms it is 80 um."""
+    first, _, n = penn
+    rows = [[k * 0.005, *raw(first, k), max(k - SLIDE_FROM, 0) * 4e-5, 0.0, 0.3]
+            for k in range(n)]  # fmt: skip
+    path = tmp_path / "fast.csv"
+    path.write_text(",".join((*LAB_CSV_COLUMNS, "x", "y", "z")) + "\n"
+                    + "\n".join(",".join(map(str, r)) for r in rows) + "\n")  # fmt: skip
+    trial = import_lab_csv(path)
+    contact = trial.pdc.astype(float) - trial.baseline[-3] >= im.P_THRESH_COUNTS
+    moving = np.arange(n) > SLIDE_FROM
+    assert (trial.label[contact & moving] == LABEL_SLIP).all() and (contact & moving).any()
 
 
 def test_the_csv_layout_with_and_without_the_end_effector(penn, tmp_path):
