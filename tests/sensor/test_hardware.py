@@ -111,8 +111,9 @@ def test_the_sensor_process_reads_a_misbehaving_driver_and_says_what_it_did(tmp_
     # dropped counts gaps as they are seen (50, 51, 150, and 100 before it came late); the
     # state's lost, the frames that never made it
     assert (counted.late, counted.dropped, counted.rejected) == (2, 4, 1)
-    assert seqs == sorted(set(seqs)) and {50, 51, 100, 150}.isdisjoint(seqs)  # in order, once
-    assert len(seqs) >= 250, len(seqs)  # the test joins while the driver already streams
+    # from whenever the test joined (the driver streams from the start; on a busy machine the
+    # test may join late): every frame taken, in order, once, and none of the lost or late ones
+    assert seqs and seqs == [q for q in range(seqs[0], 300) if q not in {50, 51, 100, 150}]
     assert [b.frames for b in baselines] == [REST] and baselines[0].sensor_id == "flaky"
     log = sensor.log()
     assert "driver skipped 2 frame(s) before seq 52" in log and "driver stalled" in log
