@@ -21,7 +21,7 @@ from slipguard.constants import P_THRESH_COUNTS, X_PDC
 from slipguard.messages import BioTacFrame, ModelSwap, SensorBaseline, SlipPrediction
 from slipguard.predictor.check_set import CheckSet
 from slipguard.predictor.models import ModelCard, RegistryError, decode_card
-from slipguard.predictor.runtime import SlipModel, StreamingPredictor
+from slipguard.predictor.runtime import Fusion, SlipModel, StreamingPredictor
 from slipguard.predictor.signing import check_signed
 from slipguard.predictor.validate import validate_in_child
 
@@ -45,12 +45,33 @@ class PredictorCore:
         self.run = 0  # the baseline's trial attempt, carried by every prediction
 
     def serve_only(self, models: list[SlipModel]) -> None:
-        """Serve exactly `models` from now on (history and rollback versions forgotten)."""
+        """Serve exactly `models` from now on (history and rollback versions forgotten); the
+        models of each feature answer in one onnxruntime call (fused.py)."""
         self._models: dict[str, SlipModel] = {}
         self._history: dict[str, list[SlipModel]] = {}  # earlier versions, for rollback
         self._stream = StreamingPredictor()
         for model in models:
             self._serve(model)
+        self._stream.fuse()
+
+    def fusion(self) -> Fusion:
+        """The feature groups to fuse after a change of the served set; build it off the loop,
+        then `adopt` it in the loop (runtime.StreamingPredictor)."""
+        return self._stream.fusion()
+
+    def adopt(self, fusion: Fusion) -> int:
+        """Install a built fusion (between two frames); how many of its runs were still fresh."""
+        return self._stream.adopt(fusion)
+
+    @property
+    def fused(self) -> int:
+        """The features whose models answer in one onnxruntime call now."""
+        return self._stream.fused
+
+    @property
+    def generation(self) -> int:
+        """Counts changes of the served set (swap, rollback, removal)."""
+        return self._stream.generation
 
     @property
     def names(self) -> list[str]:

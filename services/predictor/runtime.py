@@ -13,7 +13,8 @@ Per frame, inference runs through an onnxruntime IO binding on preallocated buff
 row is copied into a float32 (1, size) array that the binding reads in place, and the outputs
 land in preallocated arrays, so a frame allocates nothing in onnxruntime. `StreamingPredictor`
 owns the feature streamers (one per distinct feature card, shared by every model reading that
-feature) and maps a tared x_t to p(slip) of each model.
+feature) and maps a tared x_t to p(slip) of each model. The models of one feature card can be
+fused (fused.py): one onnxruntime call then answers all of them, with the same probabilities.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import onnxruntime as ort
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from slipguard.constants import FEATURE_SIZE
+from slipguard.predictor.fused import FusedRun
 from slipguard.predictor.models import (
     CARD_FILE,
     LABEL_OUTPUT,
@@ -135,6 +137,7 @@ class SlipModel:
             raise ModelCardError(f"{source}: card feature: {err}") from None
         self.card = card
         self.source = source
+        self.onnx = onnx_bytes
         check_onnx(onnx_bytes, source)
         self.session = open_session(onnx_bytes, source)
         self.input_name = check_signature(self.session, card.input_size, source)
@@ -236,13 +239,47 @@ def feature_key(model: SlipModel) -> str:
 
 
 class _Group:
-    """One streamer and its float32 row buffer, shared by the models of one feature card."""
+    """One streamer and its float32 row buffer, shared by the models of one feature card; their
+    fused run once built (None: each member runs its own session)."""
 
     def __init__(self, feature: Feature) -> None:
         self.feature = feature
         self.streamer: Streamer = feature.stream()
         self.x = np.zeros((1, feature.size), dtype=np.float32)
-        self.members: list[tuple[str, BoundSession]] = []
+        self.members: list[tuple[str, BoundSession, bytes]] = []  # name, binding, ONNX bytes
+        self.fused: FusedRun | None = None
+
+    def bounds(self) -> tuple[BoundSession, ...]:
+        return tuple(bound for _, bound, _ in self.members)
+
+    def set_members(self, members: list[tuple[str, BoundSession, bytes]]) -> None:
+        """A new served set on this feature: the fused run (built for the old one) is dropped."""
+        self.members, self.fused = members, None
+
+    def run(self) -> None:
+        if self.fused is not None:
+            self.fused.run()
+            return
+        for _, bound, _ in self.members:
+            bound.session.run_with_iobinding(bound.binding)
+
+
+class Fusion:
+    """The fused runs of a served set's feature groups, built off the serving loop
+    (`StreamingPredictor.fusion` snapshots what to build, `build` may run in any thread,
+    `StreamingPredictor.adopt` installs each run whose group still serves the same models)."""
+
+    def __init__(self, groups: list[_Group]) -> None:
+        self._todo = [(g, g.bounds(), [onnx for _, _, onnx in g.members]) for g in groups]
+        self.built: list[tuple[_Group, tuple[BoundSession, ...], FusedRun]] = []
+
+    def __bool__(self) -> bool:
+        return bool(self._todo)
+
+    def build(self) -> Fusion:
+        """Open the fused sessions (the slow part: no loop state is read or written)."""
+        self.built = [(g, bounds, FusedRun(bounds, onnx, g.x)) for g, bounds, onnx in self._todo]
+        return self
 
 
 class StreamingPredictor:
@@ -252,12 +289,15 @@ class StreamingPredictor:
     models' classes (the ONNX label: 1 when p(slip) > p(static)) for the last frame. Call
     `reset()` at the start of a trial (the features' history restarts, §2.3). `add` / `remove`
     change the served set between frames (hot swap); a model added mid-trial whose feature is
-    new starts that feature's history at the next frame.
+    new starts that feature's history at the next frame. `fuse()` (or `fusion().build()` off
+    the loop, then `adopt`) answers each feature's models in one onnxruntime call; a change of
+    the served set falls back to one call per model on that feature until fused again.
     """
 
     def __init__(self, models: Iterable[SlipModel] = ()) -> None:
         self._groups: dict[str, _Group] = {}
         self._order: list[tuple[str, _Group, BoundSession]] = []
+        self.generation = 0  # counts changes of the served set
         for m in models:
             self.add(m)
 
@@ -265,14 +305,20 @@ class StreamingPredictor:
     def names(self) -> list[str]:
         return [name for name, _, _ in self._order]
 
+    @property
+    def fused(self) -> int:
+        """How many feature groups answer in one call now."""
+        return sum(g.fused is not None for g in self._groups.values())
+
     def add(self, model: SlipModel) -> None:
         """Serve `model` too (its name must be new)."""
         if model.name in self.names:
             raise RegistryError(f"model {model.name!r} is already served")
         group = self._group_for(model)
         bound = model.bind(group.x)
-        group.members.append((model.name, bound))
+        group.set_members([*group.members, (model.name, bound, model.onnx)])
         self._order.append((model.name, group, bound))
+        self.generation += 1
 
     def _group_for(self, model: SlipModel) -> _Group:
         """The streamer group of the model's feature card (created if new)."""
@@ -290,26 +336,50 @@ class StreamingPredictor:
         names = self.names
         if model.name not in names:
             raise RegistryError(f"model {model.name!r} is not served; served: {names}")
-        group = self._group_for(model)
-        bound = model.bind(group.x)
         index = names.index(model.name)
         _, old_group, _ = self._order[index]
-        old_group.members = [m for m in old_group.members if m[0] != model.name]
-        group.members.append((model.name, bound))
+        old_group.set_members([m for m in old_group.members if m[0] != model.name])
+        group = self._group_for(model)
+        bound = model.bind(group.x)
+        group.set_members([*group.members, (model.name, bound, model.onnx)])
         self._order[index] = (model.name, group, bound)
-        for k, g in list(self._groups.items()):
-            if not g.members:
-                del self._groups[k]
+        self._drop_empty()
+        self.generation += 1
 
     def remove(self, name: str) -> None:
         """Stop serving the model `name` (a streamer no model reads is dropped)."""
         if name not in self.names:
             raise RegistryError(f"model {name!r} is not served; served: {self.names}")
         self._order = [entry for entry in self._order if entry[0] != name]
+        for group in self._groups.values():
+            if any(m[0] == name for m in group.members):
+                group.set_members([m for m in group.members if m[0] != name])
+        self._drop_empty()
+        self.generation += 1
+
+    def _drop_empty(self) -> None:
         for key, group in list(self._groups.items()):
-            group.members = [m for m in group.members if m[0] != name]
             if not group.members:
                 del self._groups[key]
+
+    def fusion(self) -> Fusion:
+        """What `fuse` would build now: the groups of two or more models not yet fused."""
+        return Fusion([g for g in self._groups.values()
+                       if len(g.members) > 1 and g.fused is None])  # fmt: skip
+
+    def adopt(self, fusion: Fusion) -> int:
+        """Install the built runs whose groups still serve the models they were built for (a
+        swap meanwhile makes a run stale: it is dropped); how many were installed."""
+        served = list(self._groups.values())
+        fresh = [(g, run) for g, bounds, run in fusion.built
+                 if any(g is s for s in served) and g.bounds() == bounds]  # fmt: skip
+        for group, run in fresh:
+            group.fused = run
+        return len(fresh)
+
+    def fuse(self) -> int:
+        """Fuse every feature group now (in the caller's thread); groups fused."""
+        return self.adopt(self.fusion().build())
 
     def reset(self) -> None:
         """Start a new trial: every streamer forgets its history."""
@@ -326,8 +396,7 @@ class StreamingPredictor:
         """p(slip) of each model (`names` order) for the tared frame x_t (44,)."""
         self.feed(x_t)
         for group in self._groups.values():
-            for _, bound in group.members:
-                bound.session.run_with_iobinding(bound.binding)
+            group.run()
         return np.array([bound.prob[0, 1] for _, _, bound in self._order], dtype=np.float64)
 
     @property

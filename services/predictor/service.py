@@ -5,7 +5,9 @@ pushed through every model (streamed features, §2.3; ONNX forests, one per hori
 each model's answer goes out on `<prefix>/predictor/<finger>/slip/<model>` with the frame's seq
 and stamp and the latency from frame received to prediction published (real time: a frame
 with a newer one already waiting is only added to the features' history, counted superseded).
-Models are listed,
+The models of one feature answer in one onnxruntime call (fused.py); after a swap, rollback
+or removal the changed feature is fused again in a thread beside the loop, and until then its
+models answer one call each, with the same probabilities. Models are listed,
 inspected, swapped and rolled back through `<prefix>/predictor/models[/<name>]` between two
 frames. A TrialSpec on `<prefix>/predictor/trial` checks that the trial's model is served and
 forgets the last trial's baseline; at start the predictor asks the sensor for its baseline.
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import logging
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 from msgspec.structs import replace
@@ -28,7 +31,7 @@ from slipguard.predictor.check_set import CheckSet
 from slipguard.predictor.core import PredictorCore
 from slipguard.predictor.model_service import ModelService
 from slipguard.predictor.models import RegistryError
-from slipguard.predictor.runtime import load_registry
+from slipguard.predictor.runtime import Fusion, load_registry
 from slipguard.predictor.signing import load_public_key
 
 log = logging.getLogger("slipguard.predictor")
@@ -62,8 +65,12 @@ class PredictorService:
         shell.subscribe_ordered(self.key_sensor, sensor, capacity=cap)
         shell.queryable(keys.trial("predictor"), self.on_trial)
         ModelService(self.core).declare(shell)
+        self._fuser = ThreadPoolExecutor(1, thread_name_prefix="fuse")
+        self._fusing: Future[Fusion] | None = None
+        self._fused_generation = self.core.generation
         self.ask_baseline()
         shell.state["models"] = ",".join(self.core.names)
+        shell.state["fused"] = str(self.core.fused)
 
     def ask_baseline(self) -> None:
         """A (re)started predictor mid-trial: the sensor's current baseline, if it has one."""
@@ -91,10 +98,29 @@ class PredictorService:
     def on_baseline(self, baseline: SensorBaseline) -> None:
         self.core.on_baseline(baseline)
 
+    def refuse(self) -> None:
+        """After a change of the served set, fuse its features again off the loop; install the
+        result here, between two frames (a run built for a set since changed is dropped)."""
+        if self._fusing is not None:
+            if not self._fusing.done():
+                return
+            fusing, self._fusing = self._fusing, None
+            try:
+                self.core.adopt(fusing.result())
+            except Exception as err:  # the models still answer, one call each
+                log.warning("fusing the served models failed: %s", err)
+        if self.core.generation != self._fused_generation:
+            self._fused_generation = self.core.generation
+            fusion = self.core.fusion()
+            if fusion:
+                self._fusing = self._fuser.submit(fusion.build)
+        self.shell.state["fused"] = str(self.core.fused)
+
     def on_frame(self, frame: BioTacFrame) -> None:
         """Predict this frame with every model. Real time: if a newer sensor message is already
         waiting, this frame only enters the features' history (counted superseded), so a
         predictor that fell behind answers the newest frame, not a backlog."""
+        self.refuse()
         received = self.shell.received_ns
         if self.realtime and self.core.baseline is not None and self.shell.queued(self.key_sensor):
             self.core.on_frame(frame, infer=False)

@@ -2,8 +2,9 @@
 
 - `slipguard bench predict`: per-frame cost of streaming features + ONNX inference
   (`StreamingPredictor.push`) against the same feature streamer + scikit-learn `predict_proba`
-  on the same forests and frames, in one process, for one horizon and for all five: median and
-  p99 latency and the speed-up (ratio of medians).
+  on the same forests and frames, in one process, for one horizon and for all five (one
+  onnxruntime call per model, and fused into one pass, fused.py): median and p99 latency and
+  the speed-up (ratio of medians).
 - `slipguard bench forest-size`: S3 F-score (mean over held-out objects) against model size and
   latency for forest size limits (trees, max_leaf_nodes, min_samples_leaf, max_depth), the
   table behind `classifiers.FOREST_DEFAULTS`. Each structural setting is fitted once with 200 trees
@@ -174,9 +175,12 @@ def bench_predict(
     n_skl = min(sklearn_frames, len(x))
     result = PredictBench(feature, params, cards, Latency.of(_time_features(feat, x)))
     for cold in (False, True) if cold_caches else (False,):
-        for k in (1, len(models)):
+        for k, fuse in ((1, False), (len(models), False), (len(models), True)):
             label = f"1 model (tau {horizons[0]})" if k == 1 else f"{k} models"
+            label += ", one pass" if fuse else (", a call each" if k > 1 else "")
             predictor = StreamingPredictor(models[:k])
+            if fuse:
+                predictor.fuse()
             ours_ns, ours_p = _timed(predictor.push, predictor.reset, x, starts, cold)
             step, reset = _sklearn_step(feat, forests[:k])
             skl_ns, skl_p = _timed(step, reset, x[:n_skl], starts, cold)
@@ -434,7 +438,8 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         description=(
             "Trains one S2 forest per horizon (tau_f = 0, 5, 10, 15, 20) and times, per frame, "
             "StreamingPredictor.push (feature streaming + ONNX) against the same streamer + "
-            "scikit-learn predict_proba, for one model and for all five: median, p99, speed-up."
+            "scikit-learn predict_proba, for one model and for all five (one onnxruntime call "
+            "per model, and fused into one pass): median, p99, speed-up."
         ),
     )
     pp.add_argument("--trees", type=int, default=200, help="trees per forest (default 200)")

@@ -284,7 +284,11 @@ def test_bench_predict_compares_the_same_forests_on_the_same_frames(served):
         n_jobs=1,
         progress=False,
     )
-    assert [r["case"] for r in bench.rows] == ["1 model (tau 0)", "2 models"]
+    assert [r["case"] for r in bench.rows] == [
+        "1 model (tau 0)",
+        "2 models, a call each",
+        "2 models, one pass",
+    ]
     assert all(r["max_dp"] <= 1e-5 for r in bench.rows)  # ONNX and sklearn answered alike
     assert all(r["ours"].n == 80 and r["sklearn"].n == 40 for r in bench.rows)
     assert "speed-up" in predict_markdown(bench)

@@ -81,6 +81,7 @@ def test_lockstep_stack_equals_the_in_process_trial(models, router, scenario):
     assert all(peaks.values()) and max(v for p in peaks.values() for v in p.values()) <= 2 * max(
         n_models, 2
     ), peaks
+    assert rows["predictor"].state["fused"] == "2"  # delta and band energy: one call each
     assert_same_trial(got, want)
     kept.result = result
     assert_same_trial(kept, want)
