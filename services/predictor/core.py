@@ -37,22 +37,28 @@ class PredictorCore:
         models: list[SlipModel],
         trusted: Ed25519PublicKey | None = None,
         check: CheckSet | None = None,
+        *,
+        fuse: bool = True,
     ) -> None:
         self.trusted = trusted  # a swap must be signed by this key (None: no signing required)
         self.check = check  # a swap must score on these trials (None: no check)
+        self.fuse = fuse  # fuse in serve_only (False: the shell fuses beside its loop)
+        self._served_sets = 0
         self.serve_only(models)
         self.baseline: np.ndarray | None = None
         self.run = 0  # the baseline's trial attempt, carried by every prediction
 
     def serve_only(self, models: list[SlipModel]) -> None:
-        """Serve exactly `models` from now on (history and rollback versions forgotten); the
-        models of each feature answer in one onnxruntime call (fused.py)."""
+        """Serve exactly `models` from now on (history and rollback versions forgotten); with
+        `fuse`, the models of each feature answer in one onnxruntime call (fused.py)."""
         self._models: dict[str, SlipModel] = {}
         self._history: dict[str, list[SlipModel]] = {}  # earlier versions, for rollback
         self._stream = StreamingPredictor()
+        self._served_sets += 1
         for model in models:
             self._serve(model)
-        self._stream.fuse()
+        if self.fuse:
+            self._stream.fuse()
 
     def fusion(self) -> Fusion:
         """The feature groups to fuse after a change of the served set; build it off the loop,
@@ -69,9 +75,9 @@ class PredictorCore:
         return self._stream.fused
 
     @property
-    def generation(self) -> int:
-        """Counts changes of the served set (swap, rollback, removal)."""
-        return self._stream.generation
+    def generation(self) -> tuple[int, int]:
+        """Changes with every change of the served set (serve_only, swap, rollback, removal)."""
+        return self._served_sets, self._stream.generation
 
     @property
     def names(self) -> list[str]:

@@ -52,7 +52,7 @@ class PredictorService:
             raise RegistryError(f"no model in the registry {c.registry} (is the models volume "
                                 "mounted? `slipguard train --registry DIR` makes one)")  # fmt: skip
         check = CheckSet(Path(c.check_set), c.check_min_f1) if c.check_set else None
-        self.core = PredictorCore(models, self.trusted, check)
+        self.core = PredictorCore(models, self.trusted, check, fuse=False)  # fused beside the loop
         log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
         keys = shell.keys
         self.realtime = config.clock == "realtime"
@@ -67,10 +67,10 @@ class PredictorService:
         ModelService(self.core).declare(shell)
         self._fuser = ThreadPoolExecutor(1, thread_name_prefix="fuse")
         self._fusing: Future[Fusion] | None = None
-        self._fused_generation = self.core.generation
+        self._fused_generation: tuple[int, int] | None = None
+        self.refuse()  # starts fusing now; the first frames may still answer a call per model
         self.ask_baseline()
         shell.state["models"] = ",".join(self.core.names)
-        shell.state["fused"] = str(self.core.fused)
 
     def ask_baseline(self) -> None:
         """A (re)started predictor mid-trial: the sensor's current baseline, if it has one."""
@@ -99,8 +99,9 @@ class PredictorService:
         self.core.on_baseline(baseline)
 
     def refuse(self) -> None:
-        """After a change of the served set, fuse its features again off the loop; install the
-        result here, between two frames (a run built for a set since changed is dropped)."""
+        """At start and after a change of the served set, fuse its features off the loop (a
+        restarted predictor answers before that is done); install the result here, between
+        two frames (a run built for a set since changed is dropped)."""
         if self._fusing is not None:
             if not self._fusing.done():
                 return

@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
 from slipguard.constants import PAC_HZ, PAC_PER_FRAME
 
@@ -143,6 +142,8 @@ class BandFilter:
     """
 
     def __init__(self, low_hz: float, high_hz: float, order: int) -> None:
+        from scipy import signal  # here, not at import: serving the other features needs no scipy
+
         validate_band(low_hz, high_hz, order)
         self.sos = signal.butter(order, [low_hz, high_hz], btype="bandpass", fs=PAC_HZ,
                                  output="sos")  # fmt: skip
@@ -152,6 +153,8 @@ class BandFilter:
 
     def _lift(self) -> np.ndarray:
         """(22 + S, 22 + S) matrix taking [block, state] to [filtered block, next state]."""
+        from scipy import signal
+
         n, s = PAC_PER_FRAME, self.n_state
         basis = np.eye(n + s)
         cols = []
@@ -169,6 +172,8 @@ class BandFilter:
         stream = np.ascontiguousarray(pac_frames, dtype=np.float64).ravel()
         if stream.size == 0:
             return np.zeros((0, PAC_PER_FRAME))
+        from scipy import signal
+
         zi = self.initial_state(stream[0]).reshape(self._zi_unit.shape)
         y, _ = signal.sosfilt(self.sos, stream, zi=zi)
         return y.reshape(-1, PAC_PER_FRAME)
