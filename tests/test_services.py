@@ -26,10 +26,14 @@ def arm(seq: int) -> ArmState:
                     tip_orientation=[0.0, 0.0, 0.0, 1.0], tip_velocity=[0.0] * 3)  # fmt: skip
 
 
-def frame(seq: int) -> BioTacFrame:
-    x = BASE.astype(int)
+def frame_of(seq: int, x: np.ndarray) -> BioTacFrame:
+    x = x.astype(int)
     return BioTacFrame(seq=seq, stamp_ns=seq, electrodes=x[:19].tolist(), pac=x[19:41].tolist(),
                        pdc=int(x[41]), tdc=int(x[42]), tac=int(x[43]))  # fmt: skip
+
+
+def frame(seq: int) -> BioTacFrame:
+    return frame_of(seq, BASE)
 
 
 def pred(seq: int) -> SlipPrediction:
@@ -233,3 +237,42 @@ def test_a_predictor_with_an_empty_registry_refuses_to_start_with_one_line(tmp_p
             PredictorService(FakeShell(), config)
     per_trial = StackConfig(predictor=PredictorConfig(registry=str(tmp_path), serve="trial"))
     PredictorService(FakeShell(), per_trial)  # campaigns load each trial's model: no refusal
+
+
+def test_one_predictor_serves_every_finger_of_a_hand_each_apart(quick_registry):
+    """`[predictor] fingers`: each finger's stream keys, baseline and features apart; a finger
+    answers as a predictor serving it alone would."""
+    from slipguard.config.stack import PredictorConfig
+    from slipguard.predictor.service import PredictorService
+
+    def run(fingers: list[str], moves: dict[str, float]) -> dict[str, list[float]]:
+        shell = FakeShell()
+        config = StackConfig(clock="lockstep", predictor=PredictorConfig(
+            registry=str(quick_registry), models=[MODEL], fingers=fingers))  # fmt: skip
+        PredictorService(shell, config)
+        k = shell.keys
+        for finger in fingers:
+            shell.deliver(k.baseline(finger),
+                          SensorBaseline(stamp_ns=0, values=BASE.tolist(), frames=20))  # fmt: skip
+        for seq in range(30):
+            for finger in fingers:  # interleaved, frame by frame
+                x = BASE + moves[finger] * min(seq, 15) * np.r_[np.ones(19), np.zeros(25)]
+                x[41] += 200.0  # in contact
+                shell.deliver(k.frame(finger), frame_of(seq, x))
+        return {f: [p.probability for p in shell.sent(k.slip(f, MODEL))] for f in fingers}
+
+    moves = {"thumb": 0.0, "index": 6.0, "middle": -9.0}
+    hand = run(list(moves), moves)
+    for finger in moves:
+        assert hand[finger] == run([finger], moves)[finger], finger
+        assert len(hand[finger]) == 30
+    assert hand["thumb"] != hand["index"]  # the fingers' frames differ: so do their answers
+
+
+def test_a_hand_naming_a_finger_twice_is_a_one_line_config_error(tmp_path):
+    from slipguard.config.files import ConfigError, load_config
+
+    path = tmp_path / "stack.toml"
+    path.write_text('[predictor]\nfingers = ["index", "middle", "index"]\n')
+    with pytest.raises(ConfigError, match=r"fingers \['index', 'middle', 'index'\]: names must"):
+        load_config(StackConfig, path)

@@ -69,19 +69,25 @@ def fuse_onnx(members: Sequence[bytes]) -> bytes:
     return fused.SerializeToString()
 
 
+def fused_session(members: Sequence[bytes]) -> ort.InferenceSession:
+    """The onnxruntime session of the members' fused graph (one per served set: every finger's
+    run binds its own buffers to it)."""
+    from slipguard.predictor.runtime import open_session
+
+    return open_session(fuse_onnx(members), "fused models")
+
+
 class FusedRun:
-    """One session over the fused graph of `members`: reads the group's row buffer `x` in
-    place and writes each member's probabilities and label into that member's own buffers."""
+    """The fused session of `members` bound to one stream's buffers: reads the group's row
+    buffer `x` in place and writes each member's probabilities and label into its own."""
 
-    def __init__(self, members: Sequence[BoundSession], onnx_list: Sequence[bytes],
+    def __init__(self, members: Sequence[BoundSession], session: ort.InferenceSession,
                  x: np.ndarray) -> None:  # fmt: skip
-        from slipguard.predictor.runtime import open_session
-
         self.members = tuple(members)
-        self.session = open_session(fuse_onnx(onnx_list), "fused models")
-        self.binding = self.session.io_binding()
+        self.session = session
+        self.binding = session.io_binding()
         buffers = [x]
-        self.binding.bind_ortvalue_input(self.session.get_inputs()[0].name, _value(x, buffers))
+        self.binding.bind_ortvalue_input(session.get_inputs()[0].name, _value(x, buffers))
         for i, bound in enumerate(self.members):
             self.binding.bind_ortvalue_output(member_output(i, PROBA_OUTPUT),
                                               _value(bound.prob, buffers))  # fmt: skip

@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from slipguard.bus.health import Counters
     from slipguard.bus.shell import ServiceShell
     from slipguard.predictor.core import PredictorCore
+    from slipguard.predictor.hand import HandCore
 
 log = logging.getLogger(__name__)
 
@@ -67,11 +68,12 @@ def short_sha(sha: str | None) -> str:
 
 
 class ModelService:
-    """Answers the models queryables of the predictor on top of its `PredictorCore`."""
+    """Answers the models queryables of the predictor on top of its `PredictorCore` (or the
+    `HandCore` of several fingers: the same model API)."""
 
     def __init__(
         self,
-        core: PredictorCore,
+        core: PredictorCore | HandCore,
         keys: Keys | None = None,
         counters: Counters | None = None,
         *,

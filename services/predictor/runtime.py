@@ -30,7 +30,7 @@ import onnxruntime as ort
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from slipguard.constants import FEATURE_SIZE
-from slipguard.predictor.fused import FusedRun
+from slipguard.predictor.fused import FusedRun, fused_session
 from slipguard.predictor.models import (
     CARD_FILE,
     LABEL_OUTPUT,
@@ -265,20 +265,31 @@ class _Group:
 
 
 class Fusion:
-    """The fused runs of a served set's feature groups, built off the serving loop
+    """The fused runs of served sets' feature groups, built off the serving loop
     (`StreamingPredictor.fusion` snapshots what to build, `build` may run in any thread,
-    `StreamingPredictor.adopt` installs each run whose group still serves the same models)."""
+    `StreamingPredictor.adopt` installs each run whose group still serves the same models).
+    Groups of the same models (every finger of a hand) share one fused session."""
 
-    def __init__(self, groups: list[_Group]) -> None:
+    def __init__(self, groups: Iterable[_Group]) -> None:
         self._todo = [(g, g.bounds(), [onnx for _, _, onnx in g.members]) for g in groups]
         self.built: list[tuple[_Group, tuple[BoundSession, ...], FusedRun]] = []
 
     def __bool__(self) -> bool:
         return bool(self._todo)
 
+    def __add__(self, other: Fusion) -> Fusion:
+        both = Fusion(())
+        both._todo = self._todo + other._todo
+        return both
+
     def build(self) -> Fusion:
         """Open the fused sessions (the slow part: no loop state is read or written)."""
-        self.built = [(g, bounds, FusedRun(bounds, onnx, g.x)) for g, bounds, onnx in self._todo]
+        sessions: dict[tuple[int, ...], ort.InferenceSession] = {}  # by the members' ONNX bytes
+        for group, bounds, onnx in self._todo:
+            key = tuple(map(id, onnx))  # the same bytes objects: the same models
+            if key not in sessions:
+                sessions[key] = fused_session(onnx)
+            self.built.append((group, bounds, FusedRun(bounds, sessions[key], group.x)))
         return self
 
 

@@ -1,6 +1,8 @@
 """`slipguard predictor`: slip predictions for every frame from the served ONNX models (issue 4).
 
-Each BioTac frame on `<prefix>/sensor/<finger>/frame` is tared with the sensor's baseline and
+It serves one finger, or every finger of a hand (`[predictor] fingers`, hand.py): each finger's
+frames, baseline and features apart, the models shared. Each BioTac frame on
+`<prefix>/sensor/<finger>/frame` is tared with the sensor's baseline and
 pushed through every model (streamed features, §2.3; ONNX forests, one per horizon or feature);
 each model's answer goes out on `<prefix>/predictor/<finger>/slip/<model>` with the frame's seq
 and stamp and the latency from frame received to prediction published (real time: a frame
@@ -19,6 +21,7 @@ import argparse
 import logging
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
+from functools import partial
 from pathlib import Path
 
 from msgspec.structs import replace
@@ -28,7 +31,7 @@ from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.stack import StackConfig, inbox_capacity
 from slipguard.messages import BioTacFrame, MessageError, SensorBaseline, TrialSpec, decode
 from slipguard.predictor.check_set import CheckSet
-from slipguard.predictor.core import PredictorCore
+from slipguard.predictor.hand import HandCore
 from slipguard.predictor.model_service import ModelService
 from slipguard.predictor.models import RegistryError
 from slipguard.predictor.runtime import Fusion, load_registry
@@ -39,11 +42,11 @@ BASELINE_QUERY_S = 0.5
 
 
 class PredictorService:
-    """The predictor's shell around PredictorCore."""
+    """The predictor's shell around a HandCore (one finger, or every finger of a hand)."""
 
     def __init__(self, shell: ServiceShell, config: StackConfig) -> None:
         c = config.predictor
-        self.shell, self.finger = shell, c.finger
+        self.shell, self.fingers = shell, c.hand
         self.registry, self.per_trial = Path(c.registry), c.serve == "trial"
         self.trusted = load_public_key(Path(c.trusted_key)) if c.trusted_key else None
         models = [] if self.per_trial else load_registry(self.registry, c.models or None,
@@ -52,33 +55,34 @@ class PredictorService:
             raise RegistryError(f"no model in the registry {c.registry} (is the models volume "
                                 "mounted? `slipguard train --registry DIR` makes one)")  # fmt: skip
         check = CheckSet(Path(c.check_set), c.check_min_f1) if c.check_set else None
-        self.core = PredictorCore(models, self.trusted, check, fuse=False)  # fused beside the loop
-        log.info("serving %s from %s", ", ".join(self.core.names) or "no model", c.registry)
+        self.core = HandCore(self.fingers, models, self.trusted, check, fuse=False)  # see refuse
+        log.info("serving %s from %s to %s", ", ".join(self.core.names) or "no model",
+                 c.registry, ", ".join(self.fingers))  # fmt: skip
         keys = shell.keys
         self.realtime = config.clock == "realtime"
-        self.key_sensor, self.key_frame = keys.sensor(c.finger), keys.frame(c.finger)
         cap = inbox_capacity(config.clock)
-        sensor = {
-            keys.frame(c.finger): (BioTacFrame, self.on_frame),
-            keys.baseline(c.finger): (SensorBaseline, self.on_baseline),
-        }  # one subscription: a baseline is handled exactly between the frames it came between
-        shell.subscribe_ordered(self.key_sensor, sensor, capacity=cap)
+        for finger in self.fingers:
+            sensor = {
+                keys.frame(finger): (BioTacFrame, partial(self.on_frame, finger)),
+                keys.baseline(finger): (SensorBaseline, partial(self.on_baseline, finger)),
+            }  # one subscription a finger: its baseline comes exactly between its frames
+            shell.subscribe_ordered(keys.sensor(finger), sensor, capacity=cap)
         shell.queryable(keys.trial("predictor"), self.on_trial)
         ModelService(self.core).declare(shell)
         self._fuser = ThreadPoolExecutor(1, thread_name_prefix="fuse")
         self._fusing: Future[Fusion] | None = None
-        self._fused_generation: tuple[int, int] | None = None
+        self._fused_generation: tuple | None = None
         self.refuse()  # starts fusing now; the first frames may still answer a call per model
-        self.ask_baseline()
+        for finger in self.fingers:
+            self.ask_baseline(finger)
         shell.state["models"] = ",".join(self.core.names)
 
-    def ask_baseline(self) -> None:
+    def ask_baseline(self, finger: str) -> None:
         """A (re)started predictor mid-trial: the sensor's current baseline, if it has one."""
-        key = self.shell.keys.baseline(self.finger)
-        for reply in self.shell.query(key, timeout=BASELINE_QUERY_S):
+        for reply in self.shell.query(self.shell.keys.baseline(finger), timeout=BASELINE_QUERY_S):
             if reply.ok and reply.payload is not None:
                 try:
-                    self.on_baseline(decode(SensorBaseline, reply.payload))
+                    self.on_baseline(finger, decode(SensorBaseline, reply.payload))
                 except MessageError as err:
                     log.warning("sensor baseline reply rejected: %s", err)
 
@@ -95,8 +99,8 @@ class PredictorService:
         self.shell.state["trial"] = str(spec.trial)
         return spec
 
-    def on_baseline(self, baseline: SensorBaseline) -> None:
-        self.core.on_baseline(baseline)
+    def on_baseline(self, finger: str, baseline: SensorBaseline) -> None:
+        self.core.on_baseline(finger, baseline)
 
     def refuse(self) -> None:
         """At start and after a change of the served set, fuse its features off the loop (a
@@ -117,20 +121,21 @@ class PredictorService:
                 self._fusing = self._fuser.submit(fusion.build)
         self.shell.state["fused"] = str(self.core.fused)
 
-    def on_frame(self, frame: BioTacFrame) -> None:
-        """Predict this frame with every model. Real time: if a newer sensor message is already
-        waiting, this frame only enters the features' history (counted superseded), so a
-        predictor that fell behind answers the newest frame, not a backlog."""
+    def on_frame(self, finger: str, frame: BioTacFrame) -> None:
+        """Predict this finger's frame with every model. Real time: if a newer message of that
+        finger is already waiting, this frame only enters its features' history (counted
+        superseded), so a predictor that fell behind answers the newest frame, not a backlog."""
         self.refuse()
         received = self.shell.received_ns
-        if self.realtime and self.core.baseline is not None and self.shell.queued(self.key_sensor):
-            self.core.on_frame(frame, infer=False)
-            self.shell.counters.add(self.key_frame, "superseded")
+        keys = self.shell.keys
+        if (self.realtime and self.core.has_baseline(finger)
+                and self.shell.queued(keys.sensor(finger))):  # fmt: skip
+            self.core.on_frame(finger, frame, infer=False)
+            self.shell.counters.add(keys.frame(finger), "superseded")
             return
-        for pred in self.core.on_frame(frame):
+        for pred in self.core.on_frame(finger, frame):
             latency = max(time.perf_counter_ns() - received, 0)
-            key = self.shell.keys.slip(self.finger, pred.model)
-            self.shell.publish(key, replace(pred, latency_ns=latency))
+            self.shell.publish(keys.slip(finger, pred.model), replace(pred, latency_ns=latency))
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:

@@ -85,10 +85,20 @@ class PredictorConfig(_Section, frozen=True, kw_only=True):
     check_set: str = ""
     # never saying slip scores 0; always saying slip 2s/(1+s) at slip fraction s (< 0.5 below 1/3)
     check_min_f1: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.5
+    # every finger of a hand this one predictor serves (each its own stream keys, baseline and
+    # feature history; the models shared); [] serves `finger` alone
+    fingers: list[str] = msgspec.field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.serve not in ("all", "trial"):
             raise ValueError(f"predictor serve {self.serve!r}; expected all or trial")
+        if len(set(self.fingers)) != len(self.fingers) or "" in self.fingers:
+            raise ValueError(f"predictor fingers {self.fingers}: names must be distinct, not empty")
+
+    @property
+    def hand(self) -> list[str]:
+        """The fingers served: `fingers`, or `finger` alone."""
+        return list(self.fingers) or [self.finger]
 
 
 class ControllerConfig(_Section, frozen=True, kw_only=True):

@@ -1,0 +1,104 @@
+"""A hand of fingers on one predictor (hand.py): each finger's features apart, the models shared
+and swapped together, one fused session for the whole hand."""
+
+from __future__ import annotations
+
+import pytest
+from msgspec.structs import replace
+from test_predictor_core import baseline_of, frames_of
+
+from slipguard.predictor.core import PredictorCore
+from slipguard.predictor.hand import HandCore
+from slipguard.predictor.models import Registry, RegistryError, encode_card
+from slipguard.predictor.runtime import SlipModel, load_registry
+from slipguard.predictor.training.export import ModelJob, TrainingData, export_fitted, fit_job
+from slipguard.tactile.features import make_feature
+
+FOREST = {"n_estimators": 8, "max_leaf_nodes": 32}
+FINGERS = ["thumb", "index", "middle"]
+
+
+@pytest.fixture(scope="module")
+def hand_setup(quick_dataset, tmp_path_factory):
+    """Two delta horizons and a single-feature model; three slip trials, one per finger; a
+    second fit of the tau 5 model (for swaps)."""
+    data = TrainingData(quick_dataset)
+    reg = Registry(tmp_path_factory.mktemp("hand"))
+    made = {}
+    for name, feature, tau, seed in [("delta-t00", "delta", 0, 0), ("delta-t05", "delta", 5, 0),
+                                     ("single-t05", "single", 5, 0),
+                                     ("delta-t05-b", "delta", 5, 3)]:  # fmt: skip
+        job = ModelJob(name, make_feature(feature), "forest", FOREST, tau)
+        made[name] = export_fitted(job, fit_job(job, data, seed=seed, n_jobs=1), data, seed)
+        if not name.endswith("-b"):
+            reg.write(*made[name])
+    trials = [t for t in data.trials if t.label.max() == 1][:3]
+    assert len(trials) == 3
+    return reg, made, trials
+
+
+def alone(reg: Registry, trial, models=None) -> list:
+    """The predictions of one PredictorCore that only ever saw this trial."""
+    core = PredictorCore(models or load_registry(reg.root))
+    core.on_baseline(baseline_of(trial))
+    return [p for f in frames_of(trial) for p in core.on_frame(f)]
+
+
+def interleaved(hand: HandCore, trials) -> dict[str, list]:
+    """Each finger's predictions, its frames interleaved with the other fingers' frame by frame."""
+    out: dict[str, list] = {f: [] for f in hand.fingers}
+    for finger, trial in zip(hand.fingers, trials, strict=True):
+        hand.on_baseline(finger, baseline_of(trial))
+    streams = [list(frames_of(t)) for t in trials]
+    for i in range(max(map(len, streams))):
+        for finger, frames in zip(hand.fingers, streams, strict=True):
+            if i < len(frames):
+                out[finger] += hand.on_frame(finger, frames[i])
+    return out
+
+
+def test_interleaved_fingers_answer_as_each_finger_alone(hand_setup):
+    reg, _, trials = hand_setup
+    hand = HandCore(FINGERS, load_registry(reg.root))
+    got = interleaved(hand, trials)
+    for finger, trial in zip(FINGERS, trials, strict=True):
+        assert got[finger] == alone(reg, trial), finger
+    assert len({tuple(p.probability for p in got[f]) for f in FINGERS}) == 3  # unlike trials
+    assert hand.fused == 3  # delta's two horizons, fused once a finger
+
+
+def test_the_hand_shares_its_models_sessions_and_one_fused_session(hand_setup):
+    reg, _, _ = hand_setup
+    hand = HandCore(FINGERS, load_registry(reg.root))
+    runs = [g.fused for core in hand.cores.values() for g in core._stream._groups.values()
+            if g.fused is not None]  # fmt: skip
+    assert len(runs) == 3 and len({id(r.session) for r in runs}) == 1
+    assert len({id(r.binding) for r in runs}) == 3  # each finger its own buffers
+
+
+def test_a_swap_reaches_every_finger_between_two_frames(hand_setup):
+    reg, made, trials = hand_setup
+    hand = HandCore(FINGERS, load_registry(reg.root))
+    card_b, onnx_b = made["delta-t05-b"]
+    card = replace(card_b, name="delta-t05")
+    hand.install(hand.prepare(encode_card(card), onnx_b))
+    assert hand.fused == 0  # falls back to a call per model until fused again
+    assert hand.adopt(hand.fusion().build()) == 3
+    new = load_registry(reg.root, ["delta-t00"]) + [SlipModel(card, onnx_b, "b")]
+    new += load_registry(reg.root, ["single-t05"])
+    got = interleaved(hand, trials)
+    for finger, trial in zip(FINGERS, trials, strict=True):
+        assert got[finger] == alone(reg, trial, new), finger
+    assert hand.rollback("delta-t05").onnx_sha256 == made["delta-t05"][0].onnx_sha256
+    assert all(c.cards()["delta-t05"] == made["delta-t05"][0] for c in hand.cores.values())
+    with pytest.raises(RegistryError, match="no earlier version"):
+        hand.rollback("delta-t05")
+    hand.remove("single-t05")
+    assert all(c.names == ["delta-t00", "delta-t05"] for c in hand.cores.values())
+
+
+def test_a_hand_needs_distinct_fingers(hand_setup):
+    reg, _, _ = hand_setup
+    for fingers in ([], ["index", "index"]):
+        with pytest.raises(ValueError, match="distinct finger names"):
+            HandCore(fingers, load_registry(reg.root))
