@@ -325,12 +325,14 @@ def forest_size_rows(
 
 
 def _describe(params: dict[str, Any]) -> str:
-    return ", ".join(f"{k}={v}" for k, v in params.items()) or "unconstrained"
+    limits = {k: v for k, v in params.items() if v is not None}
+    return ", ".join(f"{k}={v}" for k, v in limits.items()) or "unconstrained"
 
 
 def forest_size_markdown(rows: list[SizeRow], feature: str = "delta", tau: int = 10) -> str:
     """The size / latency / S3 F-score trade-off table (markdown)."""
-    ref = next(r for r in rows if not r.params and r.trees == max(r.trees for r in rows))
+    unconstrained = [r for r in rows if all(v is None for v in r.params.values())]
+    ref = max(unconstrained, key=lambda r: r.trees)  # SIZE_GRID's first: {max_leaf_nodes: None}
     objects = list(ref.f1)
     lines = [
         f"Forest size against S3 F-score ({feature} feature, tau_f = {tau} frames = "
@@ -425,7 +427,7 @@ def _run_size(args: argparse.Namespace) -> int:
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:
-    """Register `slipguard bench {predict, forest-size, campaign, realtime}`."""
+    """Register `slipguard bench {predict, forest-size, campaign, hand, realtime, soak}`."""
     p = sub.add_parser(
         "bench",
         help="benchmarks of the served slip models",
@@ -470,10 +472,12 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     ps.add_argument("--quick", action="store_true", help="3 settings, 10/20 trees, 2 objects")
     ps.set_defaults(run=_run_size)
     from slipguard.experiments.bench_campaign import add_parser as add_campaign_bench
+    from slipguard.experiments.bench_hand import add_parser as add_hand_bench
     from slipguard.experiments.bench_realtime import add_parser as add_realtime_bench
     from slipguard.experiments.bench_soak import add_parser as add_soak_bench
 
     add_campaign_bench(bsub)
+    add_hand_bench(bsub)
     add_realtime_bench(bsub)
     add_soak_bench(bsub)
     for q in (pp, ps):

@@ -298,12 +298,12 @@ def test_forest_size_table_has_a_row_per_setting_and_tree_count(served):
     from slipguard.experiments.bench import forest_size_markdown, forest_size_rows
 
     data = served[0]
-    grid = ({}, {"max_leaf_nodes": 8})
+    grid = ({"max_leaf_nodes": None}, {"max_leaf_nodes": 8})  # as SIZE_GRID: reference first
     rows = forest_size_rows(
         data, "delta", 5, ("ball", "tape"), grid, (2, 4), n_jobs=1, progress=False
     )
     assert [(r.params, r.trees) for r in rows] == [(g, k) for g in grid for k in (2, 4)]
-    capped = [r for r in rows if r.params]
+    capped = [r for r in rows if r.params["max_leaf_nodes"]]
     assert all(r.nodes <= r.trees * 15 for r in capped)  # <= 2 * 8 - 1 nodes a tree
     assert rows[1].nodes > rows[0].nodes and rows[1].onnx_mb > rows[0].onnx_mb
     table = forest_size_markdown(rows, "delta", 5)
