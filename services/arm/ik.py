@@ -14,8 +14,8 @@ import os
 import tempfile
 
 import numpy as np
-import pybullet as p
 
+from slipguard.arm.bullet import p
 from slipguard.arm.pa10 import JOINT_LIMITS, N_JOINTS, TIP_LINK, pa10_urdf
 from slipguard.geometry import quat_angle
 

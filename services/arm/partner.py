@@ -41,9 +41,9 @@ from dataclasses import dataclass, field
 
 import msgspec
 import numpy as np
-import pybullet as p
 
 from slipguard.arm import scene as sc
+from slipguard.arm.bullet import p
 from slipguard.arm.compliance import series
 from slipguard.arm.core import DROP_M, ScenarioCore
 from slipguard.arm.objects import ObjectSpec, get_spec

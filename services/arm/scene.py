@@ -16,8 +16,8 @@ The IK seeds are elbow-up postures found once for this layout (joint margins >= 
 from __future__ import annotations
 
 import numpy as np
-import pybullet as p
 
+from slipguard.arm.bullet import p
 from slipguard.arm.objects import TABLE, WALL, ObjectSpec
 from slipguard.constants import TIP_RADIUS_M
 from slipguard.geometry import quat_from_matrix, rot_y

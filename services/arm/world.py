@@ -16,9 +16,9 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-import pybullet as p
 
 from slipguard.arm import scene as sc
+from slipguard.arm.bullet import p
 from slipguard.arm.compliance import damping_against, series, time_constant
 from slipguard.arm.contact import STATIC, Kinematics, Patch, SkinFriction, patches, reduce_patches
 from slipguard.arm.frame import FrameRecorder, arm_state

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from slipguard.constants import FRAME_HZ, TRIAL_MAX_S
+from slipguard.errors import UserError
 from slipguard.experiments.store import ResultStore
 from slipguard.markdown import md_table
 
@@ -372,6 +373,12 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    stores = {"--plane": args.plane, "--partner": args.partner, "--window": args.window,
+              "--partner-script": args.partner_script}  # fmt: skip
+    if not any((root / "results.jsonl").exists() for root in stores.values()):
+        where = ", ".join(f"{flag} {root}" for flag, root in stores.items())
+        raise UserError(f"no stored campaign ({where}): run `slipguard experiment plane` "
+                        "first, or name the stores")  # fmt: skip
     path = write_report(args.plane, args.partner, args.out, args.window, args.partner_script)
     print(path.read_text())
     print(f"report: {path}")

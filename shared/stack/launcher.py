@@ -41,7 +41,9 @@ import zenoh
 
 from slipguard.bus.config import LOOPBACK, BusConfig, endpoint, free_ports
 from slipguard.bus.keys import Keys, check_chunk, prefix_for
+from slipguard.bus.running import forget_stack, record_stack
 from slipguard.bus.secure import identity_file, router_file
+from slipguard.config.stack import load_stack_config
 from slipguard.errors import UserError
 
 ROUTER_NAME = "router"
@@ -445,14 +447,17 @@ def run_stack(launcher: Launcher, timeout_s: float | None = None) -> int:
         with zenoh.open(launcher_config(plan)) as session:
             sub = launcher.watch(session)
             if launcher.wait_ready(timeout_s):
+                record_stack(plan.prefix, plan.endpoint)  # the tools find it (bus/running.py)
                 launcher.say(f"endpoint {plan.endpoint}")
                 launcher.say(
-                    f"connect with: slipguard status --connect {plan.endpoint} "
-                    f"(any zenoh client: mode client, connect {plan.endpoint}); Ctrl-C stops"
+                    f"connect with: slipguard status (finds this stack; elsewhere --connect "
+                    f"{plan.endpoint}; any zenoh client: mode client, connect "
+                    f"{plan.endpoint}); Ctrl-C stops"
                 )
                 child_rc = launcher.supervise()
             sub.undeclare()
     finally:
+        forget_stack(plan.prefix)
         codes = launcher.stop()
         for s, h in previous.items():
             signal.signal(s, h)
@@ -532,6 +537,7 @@ def _select(stack: Stack, only: str | None) -> Stack:
 def _run_up(args: argparse.Namespace) -> int:
     stack = load_stack(args.stack)
     if args.stack == "slipguard":
+        load_stack_config(args.config)  # a wrong key: one line now, not from every child
         stack = slipguard_stack(args.config, args.clock, args.registry)
     stack = _select(stack, args.only)
     prefix = args.prefix or prefix_for(args.rig)

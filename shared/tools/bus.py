@@ -15,6 +15,7 @@ import zenoh
 
 from slipguard.bus.config import ROUTER_PORT, endpoint, zenoh_config
 from slipguard.bus.keys import KeyExprError, prefix_for
+from slipguard.bus.running import running_stack
 from slipguard.bus.shell import BusConnectError
 
 TOOL_CONNECT_TIMEOUT_MS = 3000
@@ -28,8 +29,8 @@ def add_tool_bus(p: argparse.ArgumentParser) -> None:
         "--connect",
         action="append",
         metavar="ENDPOINT",
-        help=f"router or service endpoint, repeatable (default {default}; `slipguard up` "
-        "prints the one to use)",
+        help=f"router or service endpoint, repeatable (default: the stack `slipguard up` runs "
+        f"on this machine for the prefix, else {default})",
     )
     g.add_argument("--mode", choices=("client", "peer"), default="client", help="zenoh mode")
     g.add_argument(
@@ -46,7 +47,7 @@ def add_tool_bus(p: argparse.ArgumentParser) -> None:
 @contextmanager
 def tool_session(args: argparse.Namespace) -> Iterator[zenoh.Session]:
     """A session for a tool: no listening, explicit connect endpoints, multicast off."""
-    connect = args.connect or [endpoint(ROUTER_PORT)]
+    connect = tool_endpoints(args)
     conf = zenoh_config(args.mode, [], connect, file=getattr(args, "zenoh_config", None),
                         connect_timeout_ms=TOOL_CONNECT_TIMEOUT_MS)  # fmt: skip
     try:
@@ -58,6 +59,12 @@ def tool_session(args: argparse.Namespace) -> Iterator[zenoh.Session]:
         ) from None
     with session:
         yield session
+
+
+def tool_endpoints(args: argparse.Namespace) -> list[str]:
+    """`--connect`, else the running `slipguard up` of the prefix, else the router port."""
+    found = running_stack(tool_prefix(args))
+    return args.connect or [found or endpoint(ROUTER_PORT)]
 
 
 def tool_prefix(args: argparse.Namespace) -> str:

@@ -7,11 +7,10 @@ import sys
 
 import zenoh
 
-from slipguard.bus.config import ROUTER_PORT, endpoint
 from slipguard.bus.health import Health
 from slipguard.bus.keys import Keys
 from slipguard.messages import MessageError, decode
-from slipguard.tools.bus import add_tool_bus, tool_prefix, tool_session
+from slipguard.tools.bus import add_tool_bus, tool_endpoints, tool_prefix, tool_session
 
 
 def health_rows(session: zenoh.Session, keys: Keys, timeout: float) -> list[tuple[str, object]]:
@@ -87,7 +86,7 @@ def _run_status(args: argparse.Namespace) -> int:
     with tool_session(args) as session:
         rows = health_rows(session, keys, args.timeout)
     if not rows:
-        where = ", ".join(args.connect or [endpoint(ROUTER_PORT)])
+        where = ", ".join(tool_endpoints(args))
         print(f"no service alive under {keys.prefix} (connected to {where})")
         return 1
     print(format_status(rows, per_key=args.keys))

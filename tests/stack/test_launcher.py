@@ -208,7 +208,9 @@ def test_status_table_shows_counters_and_missing_health():
 
 # -- real processes ----------------------------------------------------------------------------
 @pytest.mark.parametrize("router", [False, True], ids=["peer-mesh", "router"])
-def test_up_starts_the_stack_tools_see_it_and_ctrl_c_stops_everything(tmp_path, router):
+def test_up_starts_the_stack_tools_see_it_and_ctrl_c_stops_everything(tmp_path, router,
+                                                                       monkeypatch):  # fmt: skip
+    monkeypatch.setenv("SLIPGUARD_RUN_DIR", str(tmp_path / "run"))  # the launcher's and tools'
     names = ["hb1", "hb2", "hb3"]
     stack = write_stack(tmp_path / "stack.toml", heartbeat_rows(names))
     up = Up("--stack", str(stack), "--rig", "t", *(["--router"] if router else []))
@@ -224,6 +226,10 @@ def test_up_starts_the_stack_tools_see_it_and_ctrl_c_stops_everything(tmp_path, 
         rows = {ln.split()[0]: ln.split() for ln in status.stdout.splitlines()[1:] if ln[:1] != " "}
         assert sorted(rows) == sorted(expected)
         assert all(rows[n][1] == str(pids[n]) for n in expected)  # pid column
+        found = tool("status", "--rig", "t", "--expect", ",".join(expected))  # no --connect
+        assert found.returncode == 0, found.stdout + found.stderr
+        assert sorted(ln.split()[0] for ln in found.stdout.splitlines()[1:]
+                      if ln[:1] != " ") == sorted(expected)  # fmt: skip
 
         echo = tool("echo", "sensor/hb2/frame", "--connect", ep, "--rig", "t", "--count", "3",
                     "--timeout", "30", "--full")  # fmt: skip
@@ -238,6 +244,9 @@ def test_up_starts_the_stack_tools_see_it_and_ctrl_c_stops_everything(tmp_path, 
     assert rc == 0, "\n".join(up.lines)
     assert up.wait_for(r"stopped: ")[0]
     assert all(gone(pid) for pid in pids.values()), "a service outlived the launcher"
+    assert not list((tmp_path / "run").iterdir())  # the launcher forgot its stack
+    lost = tool("status", "--rig", "t")
+    assert lost.returncode == 2 and "cannot connect to tcp/127.0.0.1:7447" in lost.stderr
 
 
 def test_a_second_stack_on_the_ports_of_a_live_one_is_refused_naming_its_services(tmp_path):

@@ -1,0 +1,49 @@
+"""The rough edges a new user hit at the command line: each is one line that names the
+problem and exit 2, in the command's own words (issue 17)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from slipguard.cli import main
+
+
+def test_a_misspelt_option_prints_the_commands_usage_not_the_top_levels(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["demo", "--trails", "3"])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2
+    assert err.startswith("usage: slipguard demo ") and "--trials" in err, err
+    assert err.splitlines()[-1] == "slipguard demo: error: unrecognized arguments: --trails 3"
+
+
+def test_report_without_any_stored_campaign_is_an_error_not_an_empty_report(tmp_path, capsys):
+    out = tmp_path / "report.md"
+    rc = main(["report", "--plane", str(tmp_path / "nope"), "--partner", str(tmp_path / "no"),
+               "--window", str(tmp_path / "no"), "--partner-script", str(tmp_path / "no"),
+               "--out", str(out)])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and not out.exists()
+    assert err.count("\n") == 0 and f"--plane {tmp_path / 'nope'}" in err, err
+
+
+def test_up_with_a_wrong_config_key_says_so_once_before_starting_anything(tmp_path):
+    config = tmp_path / "stack.toml"
+    config.write_text("[predictor]\nbogus = 1\n")
+    run = subprocess.run([sys.executable, "-m", "slipguard", "up", "--config", str(config)],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert run.returncode == 2 and run.stdout == "", run.stdout
+    assert run.stderr.strip().splitlines() == [
+        f"slipguard up: error: {config}: Object contains unknown field `bogus` - at `$.predictor`"
+    ]
+
+
+def test_importing_the_simulator_prints_nothing_into_the_users_output():
+    code = "import slipguard.arm.world; print('done')"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, cwd=Path(__file__).parent)  # fmt: skip
+    assert run.returncode == 0 and run.stdout == "done\n", run.stdout
