@@ -8,6 +8,7 @@ declare its subscriptions and queryables, and run until SIGINT/SIGTERM.
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import sys
 from collections.abc import Callable
@@ -62,6 +63,8 @@ def run_service(args: argparse.Namespace, config: StackConfig, build: Build) -> 
     bus = BusConfig.from_args(args)
     with ServiceShell(bus, announce=False) as shell:
         service = build(shell, config)
+        gc.collect()
+        gc.freeze()  # start-up's objects (modules, models) are never scanned again by the loop
         shell.announce()  # ready: every subscription and queryable is declared
         logging.getLogger(f"slipguard.{bus.name}").info(
             "%s up (%s, %s clock)", bus.name, bus.mode, config.clock

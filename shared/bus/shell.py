@@ -399,12 +399,17 @@ class ServiceShell:
             self._warn(key, "error", f"handler for {key} raised {text}")
             return None
 
-    def publish(self, key: str, message: msgspec.Struct, *, express: bool = True) -> None:
+    def publish(self, key: str, message: msgspec.Struct, *, express: bool = False) -> None:
         """Encode and put `message` on `key` (publisher declared once per key).
 
-        Congestion control is BLOCK: zenoh's default (DROP) silently drops a sample when the
-        link's small data queue is full, which four predictions put out at once can do; a
-        100 Hz loop of small messages never blocks for long, and no frame may go missing.
+        Not express: zenoh sends a message at once when its link is idle and only batches what
+        queues behind it, so the predictions of one frame share a write. Measured here
+        (issue 16): a put costs ~3 us of the process's CPU against ~30 us express, at the same
+        round-trip latency (p50 0.29-0.37 ms either way); a hand of 20 fingers took 58% of a
+        core instead of 81%. Congestion control is BLOCK: zenoh's default (DROP) silently
+        drops a sample when the link's small data queue is full, which four predictions put
+        out at once can do; a 100 Hz loop of small messages never blocks for long, and no
+        frame may go missing.
         """
         pub = self._publishers.get(key)
         if pub is None:

@@ -53,6 +53,7 @@ SIZE_GRID: tuple[dict[str, Any], ...] = (
     {"max_depth": 12},
 )
 TREE_COUNTS = (50, 100, 200)
+SERVED_F1_MARGIN = 0.01  # issue 16: a faster served forest may lose at most this S3 F-score
 SIZE_OBJECTS = ("ball", "cup", "measuring_stick")  # round / hollow / long and thin
 
 
@@ -324,21 +325,46 @@ def forest_size_rows(
     ]
 
 
+NO_LIMIT = {"max_depth": None, "min_samples_leaf": 1, "max_leaf_nodes": None}
+
+
+def _limits(params: dict[str, Any]) -> dict[str, Any]:
+    """The size limits a grid setting fits with: its own over FOREST_DEFAULTS' (256 leaves)."""
+    merged = {**FOREST_DEFAULTS, **params}
+    return {k: merged[k] for k, free in NO_LIMIT.items() if merged[k] != free}
+
+
 def _describe(params: dict[str, Any]) -> str:
-    limits = {k: v for k, v in params.items() if v is not None}
-    return ", ".join(f"{k}={v}" for k, v in limits.items()) or "unconstrained"
+    return ", ".join(f"{k}={v}" for k, v in _limits(params).items()) or "unconstrained"
+
+
+def served_choice(rows: list[SizeRow], within: float = SERVED_F1_MARGIN) -> str:
+    """The served default's row (FOREST_DEFAULTS) and the fastest row whose paired F-score is
+    within `within` of it: the measured basis of the served forest's size (issue 16)."""
+    size = _limits({})
+    served = next(r for r in rows if _limits(r.params) == size
+                  and r.trees == FOREST_DEFAULTS["n_estimators"])  # fmt: skip
+    objects = list(served.f1)
+    close = [r for r in rows if np.mean([r.f1[o] - served.f1[o] for o in objects]) >= -within]
+    best = min(close, key=lambda r: r.latency.median_us)
+    d = np.mean([best.f1[o] - served.f1[o] for o in objects])
+    return (f"Served default ({FOREST_DEFAULTS['n_estimators']} trees, {_describe({})}): "
+            f"S3 F1 {served.mean_f1:.3f}, {served.latency.median_us:.1f} us median. Fastest "
+            f"within {within} of it: {best.trees} trees, {_describe(best.params)}: "
+            f"F1 {best.mean_f1:.3f} ({d:+.3f}), {best.latency.median_us:.1f} us median "
+            f"({served.latency.median_us / best.latency.median_us:.1f}x faster).")  # fmt: skip
 
 
 def forest_size_markdown(rows: list[SizeRow], feature: str = "delta", tau: int = 10) -> str:
     """The size / latency / S3 F-score trade-off table (markdown)."""
-    unconstrained = [r for r in rows if all(v is None for v in r.params.values())]
+    unconstrained = [r for r in rows if not _limits(r.params)]
     ref = max(unconstrained, key=lambda r: r.trees)  # SIZE_GRID's first: {max_leaf_nodes: None}
     objects = list(ref.f1)
     lines = [
         f"Forest size against S3 F-score ({feature} feature, tau_f = {tau} frames = "
         f"{tau * 10} ms; mean over held-out objects {', '.join(objects)}; no bootstrap, "
         "max_features=sqrt). dF1: mean paired difference to the unconstrained forest with the "
-        "most trees. "
+        "most trees. A setting keeps the default limits it does not name (256 leaves). "
         "Latency: ONNX only, one frame per run, single thread.",
         "",
         md_table(
@@ -369,6 +395,9 @@ def forest_size_markdown(rows: list[SizeRow], feature: str = "delta", tau: int =
             ),
         ),
     ]
+    size = _limits({})
+    if any(_limits(r.params) == size and r.trees == FOREST_DEFAULTS["n_estimators"] for r in rows):
+        lines += ["", served_choice(rows)]
     return "\n".join(lines)
 
 

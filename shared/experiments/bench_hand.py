@@ -129,7 +129,7 @@ def _drive(session, keys, proc, hand, n_models, raw, seconds) -> HandRun:
             seen[1] = now
 
     session.declare_subscriber(f"{keys.prefix}/predictor/*/slip/*", on_pred)
-    frames = {f: session.declare_publisher(keys.frame(f), express=True) for f in hand}
+    frames = {f: session.declare_publisher(keys.frame(f)) for f in hand}
     base = SensorBaseline(stamp_ns=0, values=raw[:20].mean(axis=0).tolist(), frames=20)
     for f in hand:
         session.put(keys.baseline(f), encode(base))

@@ -308,3 +308,21 @@ def test_forest_size_table_has_a_row_per_setting_and_tree_count(served):
     assert rows[1].nodes > rows[0].nodes and rows[1].onnx_mb > rows[0].onnx_mb
     table = forest_size_markdown(rows, "delta", 5)
     assert table.count("\n| ") == len(rows) + 1 and "F1 tape" in table
+
+
+def test_served_choice_is_the_fastest_row_within_the_margin_of_the_served_default():
+    from slipguard.experiments.bench import Latency, SizeRow, served_choice
+
+    def row(params, trees, us, f1):
+        return SizeRow(params, trees, 0.0, 0.0, Latency.of(np.full(4, int(us * 1e3))), f1)
+
+    rows = [
+        row({"max_leaf_nodes": None}, 200, 35.0, {"a": 0.86, "b": 0.86}),
+        row({}, 200, 19.0, {"a": 0.885, "b": 0.885}),  # the served default
+        row({}, 50, 5.5, {"a": 0.88, "b": 0.88}),  # -0.005: within 0.01
+        row({"max_depth": 12}, 50, 5.0, {"a": 0.87, "b": 0.87}),  # -0.015: outside
+    ]
+    text = served_choice(rows)
+    assert "Served default (200 trees, max_leaf_nodes=256): S3 F1 0.885" in text, text
+    assert "50 trees, max_leaf_nodes=256: F1 0.880 (-0.005), 5.5 us" in text, text
+    assert "within 0.02 of it: 50 trees, max_depth=12" in served_choice(rows, within=0.02)
