@@ -63,8 +63,9 @@ def tool_session(args: argparse.Namespace) -> Iterator[zenoh.Session]:
 
 def tool_endpoints(args: argparse.Namespace) -> list[str]:
     """`--connect`, else the running `slipguard up` of the prefix, else the router port."""
-    found = running_stack(tool_prefix(args))
-    return args.connect or [found or endpoint(ROUTER_PORT)]
+    if args.connect:
+        return args.connect
+    return [running_stack(tool_prefix(args)) or endpoint(ROUTER_PORT)]
 
 
 def tool_prefix(args: argparse.Namespace) -> str:
