@@ -1,7 +1,7 @@
 """The classifiers of paper §2.4, built from a name and validated parameters.
 
-- "forest": random forest (the original code: 200 trees, no bootstrap); size limits
-  (max_depth, min_samples_leaf, max_leaf_nodes) keep the exported model small.
+- "forest": random forest (the original code's has 200 trees, no bootstrap; ours 50 trees of
+  at most 256 leaves, measured below); size limits keep the exported model small.
 - "svm": the linear SVM of eq. (8) on standardised features; kernel="rbf" as an option.
 - "spectral": the 30-200 Hz Pac band-energy threshold (`SpectralSlipClassifier`); its X is
   the `band_energy` feature, not the feature of the other classifiers.
@@ -23,11 +23,13 @@ from slipguard.predictor.spectral import SpectralSlipClassifier
 
 CLASSIFIERS = ("forest", "svm", "spectral")
 
-# The original code's forest (200 trees, no bootstrap) with at most 256 leaves per tree: a
-# product decision measured by `slipguard bench forest-size` (S3 F-score within 0.005 of the
-# unconstrained forest at 3.3 MB instead of 24-65 MB; README "Forest size").
+ORIGINAL_N_ESTIMATORS = 200  # the original code's forest, the reference of `bench forest-size`
+# The original code's forest without bootstrap, but 50 trees of at most 256 leaves: a product
+# decision measured by `slipguard bench forest-size` and `bench predict` (README "Forest
+# size"): S3 F-score within 0.004 of 200 such trees and 0.02 above the unconstrained forest,
+# 0.8 MB of ONNX instead of 3.3 (24-65 MB unconstrained), five horizons in 48 us instead of 163.
 FOREST_DEFAULTS: dict[str, Any] = {
-    "n_estimators": 200,
+    "n_estimators": 50,
     "bootstrap": False,
     "max_features": "sqrt",
     "max_depth": None,

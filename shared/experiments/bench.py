@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from slipguard.errors import UserError
 from slipguard.markdown import md_table
-from slipguard.predictor.classifiers import FOREST_DEFAULTS
+from slipguard.predictor.classifiers import FOREST_DEFAULTS, ORIGINAL_N_ESTIMATORS
 from slipguard.predictor.models import ModelCard
 from slipguard.predictor.runtime import BoundSession, SlipModel, StreamingPredictor, open_session
 from slipguard.predictor.scores import scores_of
@@ -338,21 +338,31 @@ def _describe(params: dict[str, Any]) -> str:
     return ", ".join(f"{k}={v}" for k, v in _limits(params).items()) or "unconstrained"
 
 
-def served_choice(rows: list[SizeRow], within: float = SERVED_F1_MARGIN) -> str:
-    """The served default's row (FOREST_DEFAULTS) and the fastest row whose paired F-score is
-    within `within` of it: the measured basis of the served forest's size (issue 16)."""
+def _row(rows: list[SizeRow], trees: int) -> SizeRow | None:
+    """The row of `trees` trees with the default size limits, if the grid has it."""
     size = _limits({})
-    served = next(r for r in rows if _limits(r.params) == size
-                  and r.trees == FOREST_DEFAULTS["n_estimators"])  # fmt: skip
-    objects = list(served.f1)
-    close = [r for r in rows if np.mean([r.f1[o] - served.f1[o] for o in objects]) >= -within]
-    best = min(close, key=lambda r: r.latency.median_us)
-    d = np.mean([best.f1[o] - served.f1[o] for o in objects])
-    return (f"Served default ({FOREST_DEFAULTS['n_estimators']} trees, {_describe({})}): "
-            f"S3 F1 {served.mean_f1:.3f}, {served.latency.median_us:.1f} us median. Fastest "
-            f"within {within} of it: {best.trees} trees, {_describe(best.params)}: "
-            f"F1 {best.mean_f1:.3f} ({d:+.3f}), {best.latency.median_us:.1f} us median "
-            f"({served.latency.median_us / best.latency.median_us:.1f}x faster).")  # fmt: skip
+    return next((r for r in rows if _limits(r.params) == size and r.trees == trees), None)
+
+
+def served_choice(rows: list[SizeRow], within: float = SERVED_F1_MARGIN) -> str:
+    """The original code's tree count with the default limits, the fastest row whose paired
+    F-score is within `within` of it, and the served default: the measured basis of the
+    served forest's size (issue 16)."""
+    ref = _row(rows, ORIGINAL_N_ESTIMATORS)
+    objects = list(ref.f1)
+
+    def d(r: SizeRow) -> float:
+        return float(np.mean([r.f1[o] - ref.f1[o] for o in objects]))
+
+    def said(r: SizeRow) -> str:
+        return (f"{r.trees} trees, {_describe(r.params)}: S3 F1 {r.mean_f1:.3f} ({d(r):+.3f}), "
+                f"{r.latency.median_us:.1f} us median")  # fmt: skip
+
+    best = min((r for r in rows if d(r) >= -within), key=lambda r: r.latency.median_us)
+    text = f"Reference, the original code's {said(ref)}. Fastest within {within}: {said(best)}."
+    served = _row(rows, FOREST_DEFAULTS["n_estimators"])
+    return text + (f" Served default (classifiers.FOREST_DEFAULTS): {said(served)}."
+                   if served is not None else "")  # fmt: skip
 
 
 def forest_size_markdown(rows: list[SizeRow], feature: str = "delta", tau: int = 10) -> str:
@@ -395,8 +405,7 @@ def forest_size_markdown(rows: list[SizeRow], feature: str = "delta", tau: int =
             ),
         ),
     ]
-    size = _limits({})
-    if any(_limits(r.params) == size and r.trees == FOREST_DEFAULTS["n_estimators"] for r in rows):
+    if _row(rows, ORIGINAL_N_ESTIMATORS) is not None:
         lines += ["", served_choice(rows)]
     return "\n".join(lines)
 
@@ -473,7 +482,9 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
             "per model, and fused into one pass): median, p99, speed-up."
         ),
     )
-    pp.add_argument("--trees", type=int, default=200, help="trees per forest (default 200)")
+    pp.add_argument("--trees", type=int, default=FOREST_DEFAULTS["n_estimators"],
+                    help=f"trees per forest (default {FOREST_DEFAULTS['n_estimators']}, the "
+                    f"served default; {ORIGINAL_N_ESTIMATORS}: the original code's)")  # fmt: skip
     pp.add_argument(
         "--max-leaf-nodes",
         type=int,

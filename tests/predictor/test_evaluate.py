@@ -168,10 +168,9 @@ def test_confusion_shape_mismatch_is_an_error():
 # --- configuration --------------------------------------------------------------------------
 
 
-def test_forest_params_are_the_classifier_defaults_but_tree_count():
+def test_forest_params_are_the_classifier_defaults():
     params = msgspec.structs.asdict(ForestParams())
-    assert set(params) == set(FOREST_DEFAULTS)
-    assert {k: v for k, v in params.items() if FOREST_DEFAULTS[k] != v} == {"n_estimators": 50}
+    assert params == FOREST_DEFAULTS and params["n_estimators"] == 50
 
 
 def test_config_file_is_decoded_strictly(tmp_path):

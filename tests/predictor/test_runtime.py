@@ -318,11 +318,13 @@ def test_served_choice_is_the_fastest_row_within_the_margin_of_the_served_defaul
 
     rows = [
         row({"max_leaf_nodes": None}, 200, 35.0, {"a": 0.86, "b": 0.86}),
-        row({}, 200, 19.0, {"a": 0.885, "b": 0.885}),  # the served default
+        row({}, 200, 19.0, {"a": 0.885, "b": 0.885}),  # the original code's tree count
         row({}, 50, 5.5, {"a": 0.88, "b": 0.88}),  # -0.005: within 0.01
         row({"max_depth": 12}, 50, 5.0, {"a": 0.87, "b": 0.87}),  # -0.015: outside
     ]
     text = served_choice(rows)
-    assert "Served default (200 trees, max_leaf_nodes=256): S3 F1 0.885" in text, text
-    assert "50 trees, max_leaf_nodes=256: F1 0.880 (-0.005), 5.5 us" in text, text
-    assert "within 0.02 of it: 50 trees, max_depth=12" in served_choice(rows, within=0.02)
+    assert "original code's 200 trees, max_leaf_nodes=256: S3 F1 0.885 (+0.000)" in text, text
+    assert "within 0.01: 50 trees, max_leaf_nodes=256: S3 F1 0.880 (-0.005), 5.5 us" in text
+    assert "Served default (classifiers.FOREST_DEFAULTS): 50 trees, max_leaf" in text, text
+    fast = served_choice(rows, within=0.02)
+    assert "within 0.02: 50 trees, max_depth=12, max_leaf_nodes=256: S3 F1 0.870" in fast, fast

@@ -37,10 +37,11 @@ FIG10_FEATURES = ("single", "delta", "complex", "complex_delta")
 TABLE1_CHANNELS = ("E", "Pac", "Pdc", "Tac", "Tdc")  # Table 1 column order
 HORIZONS = HORIZONS_FRAMES  # frames (§4.4)
 SPECTRAL_FEATURE = "band_energy"  # the spectral classifier's own input (§2.4)
-# Evaluation-speed forest: FOREST_DEFAULTS but 50 trees instead of 200, a quarter of the work.
-EVAL_N_ESTIMATORS = 50
+# The evaluation's forest is the served one (FOREST_DEFAULTS), 50 trees instead of the original
+# code's 200.
+EVAL_N_ESTIMATORS = FOREST_DEFAULTS["n_estimators"]
 EVAL_TREES_NOTE = (
-    "50 trees instead of 200 for evaluation speed (a quarter of the work); measured on the "
+    "50 trees, the served default, instead of the original code's 200; measured on the "
     "420-trial set with max_leaf_nodes 256, S3, tau_f 0, 7 objects: mean F-score 0.832 vs 0.840 "
     "(single) and 0.850 vs 0.842 (complex_delta) for 50 vs 200 trees, per object within 0.04"
 )
