@@ -363,3 +363,20 @@ def test_a_service_without_a_token_times_out_with_its_name(tmp_path):
     assert rc == 2, text
     assert "no liveliness token from mute" in text
     assert all(gone(pid) for pid in up.child_pids().values())
+
+
+def test_hz_reports_the_rate_and_no_missing_seq_of_every_live_stream(tmp_path):
+    stack = write_stack(tmp_path / "stack.toml", heartbeat_rows(["hb1", "hb2"], rate=50))
+    up = Up("--stack", str(stack), "--rig", "t")
+    try:
+        up.wait_for(r"ready: ")
+        ep = up.wait_for(r"endpoint (tcp/\S+)")[1]
+        hz = tool("hz", "sensor/*/frame", "--connect", ep, "--rig", "t", "--seconds", "3",
+                  "--window", "1")  # fmt: skip
+    finally:
+        up.finish()
+    assert hz.returncode == 0, hz.stdout + hz.stderr
+    summary = hz.stdout.split("hz: 2 stream(s) on slipguard/t/sensor/*/frame", 1)[1]
+    for finger in ("hb1", "hb2"):
+        (line,) = [ln for ln in summary.splitlines() if f"/sensor/{finger}/frame:" in ln]
+        assert "seq missing 0, reordered 0" in line and " Hz (" in line, line
