@@ -53,6 +53,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "make the credentials and access control files of a lab's rig"),
     "record": ("slipguard.tools.record",
                "record streams of a running stack into an MCAP file (opens in Foxglove Studio)"),
+    "info": ("slipguard.tools.info",
+             "channels, message counts, duration and time range of an MCAP recording"),
     "trial": ("slipguard.tools.trial",
               "run trials on a stack that is already up (up, compose) and print the results"),
     "demo": ("slipguard.tools.demo",

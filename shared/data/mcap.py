@@ -26,7 +26,7 @@ import msgspec
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Message, Schema
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
@@ -214,11 +214,14 @@ def _parse(opcode: int, body: bytes) -> list[Any]:
         return [Message.read(stream, len(body))]
     if opcode == Opcode.CHUNK:
         return breakup_chunk(Chunk.read(stream), validate_crc=True)
+    if opcode == Opcode.METADATA:
+        return [Metadata.read(stream)]
     return []
 
 
-def _records(path: Path) -> Iterator[Any]:
-    """Schema, Channel and Message records of the data section, up to the first truncated one."""
+def _records(path: Path, ended: list[bool] | None = None) -> Iterator[Any]:
+    """Schema, Channel, Message and Metadata records of the data section, up to the first
+    truncated one; `ended` (if given) gets True when the data section ended properly."""
     try:
         f = open(path, "rb")  # noqa: SIM115 - closed below
     except OSError as err:
@@ -234,6 +237,8 @@ def _records(path: Path) -> Iterator[Any]:
                 return  # end of the written data (a killed recorder)
             opcode, length = _RECORD_HEAD.unpack(head)
             if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                if ended is not None:
+                    ended.append(True)
                 return
             if length > size - f.tell():
                 return  # the last record was cut short
@@ -254,9 +259,14 @@ def iter_mcap(path: Path | str) -> Iterator[RawMessage]:
     the data end, or at the first record cut short.
     """
     path = Path(path)
+    yield from _messages(_records(path), path)
+
+
+def _messages(records: Iterable[Any], path: Path) -> Iterator[RawMessage]:
+    """The RawMessages of a stream of records (iter_mcap)."""
     schemas: dict[int, str] = {0: ""}
     channels: dict[int, tuple[str, str, str]] = {}
-    for record in _records(path):
+    for record in records:
         if isinstance(record, Schema):
             schemas[record.id] = record.name
         elif isinstance(record, Channel):
@@ -298,3 +308,81 @@ def read_mcap(
     for raw in iter_mcap(path):
         if wanted is None or raw.topic in wanted:
             yield raw.topic, decode_raw(path, raw)
+
+
+# -- what a file holds, and a killed recorder's file made whole ---------------------------------
+@dataclass
+class TopicInfo:
+    """One channel of a file: its message type, how many messages, their log time span."""
+
+    type_name: str
+    count: int = 0
+    first_ns: int = 0
+    last_ns: int = 0
+
+
+@dataclass
+class McapInfo:
+    """What `slipguard info` prints: channels, counts, time range, and whether it is whole."""
+
+    path: Path
+    size: int
+    complete: bool  # the data section ends with its DataEnd record (a finished recording)
+    topics: dict[str, TopicInfo] = field(default_factory=dict)
+
+    @property
+    def messages(self) -> int:
+        return sum(t.count for t in self.topics.values())
+
+    @property
+    def span_ns(self) -> tuple[int, int] | None:
+        if not self.messages:
+            return None
+        return (min(t.first_ns for t in self.topics.values() if t.count),
+                max(t.last_ns for t in self.topics.values() if t.count))  # fmt: skip
+
+
+def mcap_info(path: Path | str) -> McapInfo:
+    """Channels, counts and time range of every complete message of an MCAP file."""
+    path = Path(path)
+    ended: list[bool] = []
+    topics: dict[str, TopicInfo] = {}
+    for raw in _messages(_records(path, ended), path):
+        t = topics.setdefault(raw.topic, TopicInfo(raw.type_name, 0, raw.log_time, raw.log_time))
+        t.count += 1
+        t.first_ns, t.last_ns = min(t.first_ns, raw.log_time), max(t.last_ns, raw.log_time)
+    return McapInfo(path, path.stat().st_size, bool(ended), topics)
+
+
+def recover_mcap(src: Path | str, out: Path | str, *, force: bool = False) -> int:
+    """Rewrite every complete record of `src` (a killed recorder's file) into a finished MCAP
+    file `out`, summary and footer included, so any MCAP reader opens it; `src` is untouched.
+    Returns the messages written."""
+    src, out = Path(src), Path(out)
+    if src.resolve() == out.resolve():
+        raise RecordError(f"--out {out}: the recovered file must not overwrite {src}")
+    check_out(out, force)
+    tmp = out.with_name(f".{out.name}.part")
+    n = 0
+    with open(tmp, "wb") as f:
+        writer = Writer(f, use_chunking=False, compression=CompressionType.NONE)
+        writer.start(library=f"slipguard record --recover (mcap {version('mcap')})")
+        schemas: dict[int, int] = {0: 0}
+        channels: dict[int, int] = {}
+        for record in _records(src):
+            if isinstance(record, Schema):
+                schemas[record.id] = writer.register_schema(record.name, record.encoding,
+                                                            record.data)  # fmt: skip
+            elif isinstance(record, Channel) and record.schema_id in schemas:
+                channels[record.id] = writer.register_channel(
+                    record.topic, record.message_encoding, schemas[record.schema_id],
+                    dict(record.metadata))  # fmt: skip
+            elif isinstance(record, Message) and record.channel_id in channels:
+                writer.add_message(channels[record.channel_id], record.log_time, record.data,
+                                   record.publish_time, record.sequence)  # fmt: skip
+                n += 1
+            elif isinstance(record, Metadata):
+                writer.add_metadata(record.name, dict(record.metadata))
+        writer.finish()
+    tmp.replace(out)
+    return n

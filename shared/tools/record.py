@@ -22,7 +22,14 @@ from typing import Any
 import zenoh
 
 from slipguard.bus.keys import check_prefix, prefix_for
-from slipguard.data.mcap import McapSink, RecordError, RecordStats, check_out, stream_keys
+from slipguard.data.mcap import (
+    McapSink,
+    RecordError,
+    RecordStats,
+    check_out,
+    recover_mcap,
+    stream_keys,
+)
 from slipguard.errors import UserError, single_command
 from slipguard.tools.bus import absolute_key, add_tool_bus, tool_prefix, tool_session
 
@@ -177,7 +184,19 @@ def summary_line(stats: RecordStats, out: Path, seconds: float, prefix: str) -> 
 
 
 # -- command line ----------------------------------------------------------------------------
+def _run_recover(args: argparse.Namespace) -> int:
+    src = args.recover
+    out = args.out or src.with_name(f"{src.stem}.recovered.mcap")
+    n = recover_mcap(src, out, force=args.force)
+    print(f"recovered {n} messages of {src} into {out}", flush=True)
+    return 0
+
+
 def _run_record(args: argparse.Namespace) -> int:
+    if args.recover is not None:
+        return _run_recover(args)
+    if args.out is None:
+        raise UserError("--out FILE.mcap is needed (or --recover FILE)")
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration {args.duration}: must be > 0 seconds")
     prefix = tool_prefix(args)
@@ -214,11 +233,16 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
             "prefix) and writes every sample to an MCAP file: one channel per concrete key, "
             "messages as JSON with a JSON Schema per message type. Payloads that fail strict "
             "decoding, and keys with no known message type, are counted and skipped. The file "
-            "is flushed after every message, so a killed recorder leaves a readable file; "
+            "is flushed after every message, so a killed recorder loses at most the message "
+            "being written: slipguard reads such a file, and --recover makes it whole for "
+            "mcap's own readers and Foxglove; "
             "Ctrl-C / SIGTERM (or --duration) finish it properly. Prints a one-line summary."
         ),
     )
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap", help="file to write")
+    p.add_argument("--out", type=Path, metavar="FILE.mcap", help="file to write")
+    p.add_argument("--recover", type=Path, metavar="FILE.mcap",
+                   help="rewrite a killed recorder's FILE (every complete message) as a whole "
+                   "file any MCAP reader opens: --out, default FILE.recovered.mcap")  # fmt: skip
     p.add_argument(
         "--key",
         action="append",

@@ -21,7 +21,16 @@ from mcap.reader import make_reader
 from slipguard.bus import Health, KeyExprError, Keys, endpoint, free_ports, zenoh_config
 from slipguard.bus.health import KeyCounters
 from slipguard.bus.keys import STREAM_TYPES, resolve_type
-from slipguard.data.mcap import MAGIC, McapFileError, McapSink, RecordError, json_schema, read_mcap
+from slipguard.data.mcap import (
+    MAGIC,
+    McapFileError,
+    McapSink,
+    RecordError,
+    json_schema,
+    mcap_info,
+    read_mcap,
+    recover_mcap,
+)
 from slipguard.messages import (
     ArmState,
     BioTacFrame,
@@ -34,6 +43,7 @@ from slipguard.messages import (
     encode,
 )
 from slipguard.sensor.replay import open_replay
+from slipguard.tools.info import format_info
 from slipguard.tools.record import Recorder, main
 
 WAIT_S = 30.0  # generous: the machine is shared and slow; no test asserts a duration
@@ -250,6 +260,18 @@ def test_a_recorder_killed_with_sigkill_leaves_every_message_readable(tmp_path):
     assert by_key(read_mcap(out)) == by_key(pairs)
     replay = open_replay(out)  # and the sensor service can replay it
     assert replay.name == KEYS.frame("ff") and replay.n_frames == 40
+    assert not mcap_info(out).complete and mcap_info(out).messages == len(pairs)
+    assert main(["--recover", str(out)]) == 0  # a whole copy for mcap's readers and Foxglove
+    whole = tmp_path / "killed.recovered.mcap"
+    assert out.read_bytes() == data  # the killed recorder's file is left as it was
+    with open(whole, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == len(pairs)
+        f.seek(0)
+        got = [(c.topic, m.data) for _, c, m in make_reader(f).iter_messages()]
+    assert [(k, msgspec.json.encode(m)) for k, m in read_mcap(out)] == got
+    text = format_info(mcap_info(whole))
+    assert f"{len(pairs)} messages on 2 channels, complete" in text, text
+    assert f"| {KEYS.frame('ff')} | BioTacFrame | 40 |" in text, text
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
@@ -294,6 +316,11 @@ def test_every_cut_of_an_unfinished_file_reads_the_complete_messages_before_it(t
         complete = max((i for i, size in enumerate(sizes) if size <= cut), default=0)
         got = [m for _, m in read_mcap(cut_path)]
         assert got == sent[:complete], f"cut at byte {cut}"
+        if cut % 17 == 0 or cut in sizes:  # made whole, mcap's own reader reads the same
+            recover_mcap(cut_path, tmp_path / "whole.mcap", force=True)
+            with open(tmp_path / "whole.mcap", "rb") as f:
+                msgs = [m.data for _, _, m in make_reader(f).iter_messages()]
+            assert msgs == [msgspec.json.encode(m) for m in got], f"cut at byte {cut}"
 
 
 def test_unreadable_files_raise_one_line_errors_naming_them(tmp_path):
@@ -357,3 +384,17 @@ def test_recorder_and_command_line_errors_are_one_line(tmp_path, capsys):
     assert main(["--out", str(tmp_path / "y.mcap"), "--duration", "-1"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "slipguard record: error: --duration -1.0: must be > 0 seconds"
+
+
+def test_recover_never_overwrites_the_file_it_reads_nor_another(tmp_path, capsys):
+    path = tmp_path / "a.mcap"
+    sink = McapSink(path, PREFIX)
+    sink.write(KEYS.frame("ff"), encode(frame(0)), 1)
+    before = path.read_bytes()
+    with pytest.raises(RecordError, match="must not overwrite"):
+        recover_mcap(path, path)
+    (tmp_path / "b.mcap").write_bytes(b"keep")
+    assert main(["--recover", str(path), "--out", str(tmp_path / "b.mcap")]) == 2
+    assert "b.mcap" in capsys.readouterr().err
+    assert (tmp_path / "b.mcap").read_bytes() == b"keep" and path.read_bytes() == before
+    sink.close()
