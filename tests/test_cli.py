@@ -47,3 +47,16 @@ def test_importing_the_simulator_prints_nothing_into_the_users_output():
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, cwd=Path(__file__).parent)  # fmt: skip
     assert run.returncode == 0 and run.stdout == "done\n", run.stdout
+
+
+def test_a_campaign_joins_stacks_named_by_endpoint_and_prefix(capsys):
+    from slipguard.cli.experiment import joined
+
+    assert joined("tcp/10.0.0.2:7447@slipguard/lab2") == ("tcp/10.0.0.2:7447", "slipguard/lab2")
+    assert joined("tcp/10.0.0.2:7447") == ("tcp/10.0.0.2:7447", "slipguard/sim")
+    for bad, why in (("10.0.0.2:7447", "an endpoint like tcp/"), ("tcp/h:1@lab/*", "chunk")):
+        with pytest.raises(SystemExit):
+            main(["experiment", "plane", "--join", bad])
+        err = capsys.readouterr().err.splitlines()[-1]
+        assert err.startswith(f"slipguard experiment plane: error: argument --join: '{bad}'")
+        assert why in err, err

@@ -149,6 +149,19 @@ CAMPAIGNS = {  # name: (settings type, quick settings, trials, report)
 }
 
 
+def joined(text: str) -> tuple[str, str]:
+    """`ENDPOINT[@PREFIX]` of --join: (endpoint, prefix)."""
+    from slipguard.bus.keys import check_prefix, prefix_for
+
+    endpoint, _, prefix = text.partition("@")
+    if "/" not in endpoint:
+        raise argparse.ArgumentTypeError(f"{text!r}: an endpoint like tcp/10.0.0.2:7447")
+    try:
+        return endpoint, check_prefix(prefix or prefix_for("sim"))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
+
+
 def run_campaign(args: argparse.Namespace) -> int:
     kind, quick, make_trials, report = CAMPAIGNS[args.campaign]
     if args.quick and args.config:
@@ -179,10 +192,14 @@ def run_campaign(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ConfigError(f"--workers {args.workers}: need at least 1")
     if args.in_process:
+        if args.join:
+            raise ConfigError("--join runs trials through stacks: not with --in-process")
         run_in_process(todo, out / "models", store, args.workers, sensor_seed=sensor_seed)
     else:
-        run_lockstep(todo, out / "models", store, args.workers, log_dir=store.root,
-                     sensor_seed=sensor_seed)  # fmt: skip
+        left = run_lockstep(todo, out / "models", store, args.workers, log_dir=store.root,
+                            sensor_seed=sensor_seed, remote=args.join)  # fmt: skip
+        for why in left:  # their trials ran on the others
+            print(f"left the campaign: {why}")
     print(report(store))
     print(f"{len(todo)} trials in {time.perf_counter() - start:.0f} s; report: "
           f"{store.root / 'report.md'}")  # fmt: skip
@@ -245,6 +262,12 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         c.add_argument("--dataset", type=Path, help="training dataset (default: collect one)")
         c.add_argument("--in-process", action="store_true", help="compose the cores directly")
         c.add_argument("--workers", type=int, default=2, help="processes or stacks (default 2)")
+        c.add_argument("--join", action="append", type=joined, default=[],
+                       metavar="ENDPOINT[@PREFIX]",
+                       help="also run trials on a stack already up on another machine, e.g. "
+                       "tcp/10.0.0.2:7447@slipguard/lab2 (prefix default slipguard/sim; its "
+                       'predictor serve = "trial" from a registry with the campaign\'s models, '
+                       "its sensor the dataset's sensor_seed); repeatable")  # fmt: skip
         c.set_defaults(run=run_campaign)
     scripted = {
         "window": ("how late may the controller react? (a scripted trigger, no model)",

@@ -342,30 +342,29 @@ def run_lockstep(
     progress: bool = True,
     log_dir: Path | None = None,
     sensor_seed: int = 0,
-) -> None:
-    """Run `todo` through `stacks` stacks of the four services (lockstep, each predictor
-    serving only its trial's model), one driver thread per stack."""
-    import queue
+    remote: list[tuple[str, str]] = (),
+) -> list[str]:
+    """Run `todo` through `stacks` local stacks of the four services (lockstep, each predictor
+    serving only its trial's model) and the `remote` ones (endpoint, prefix) already up on
+    other machines, one driver thread per stack taking trials from one queue. A stack whose
+    trial fails (killed, unreachable, a model it cannot serve) hands the trial back to the
+    others and leaves (returned: why each stack that left did); TrialError only when no stack
+    is left for the trials still to run."""
     import threading
 
     from tqdm import tqdm
 
     from slipguard.stack.driver import TrialError
 
-    pending: queue.Queue[PlannedTrial] = queue.Queue()
-    for p in todo:
-        pending.put(p)
+    queue = TrialQueue(todo)
     bar = tqdm(total=len(todo), desc="trials", unit="trial", disable=not progress)
     lock, errors = threading.Lock(), []
 
-    def drive(k: int) -> None:
+    def drive(name: str, stack: contextlib.AbstractContextManager[StackDriver]) -> None:
+        planned = None
         try:
-            with lockstep_stack(registry, k, log_dir, sensor_seed) as driver:
-                while True:
-                    try:
-                        planned = pending.get_nowait()
-                    except queue.Empty:
-                        return
+            with stack as driver:
+                while (planned := queue.take()) is not None:
                     result = driver.run(planned.spec)
                     if result.end.startswith("aborted"):  # the stack failed, not the grip
                         raise TrialError(f"trial {result.trial} {result.end}")
@@ -373,17 +372,83 @@ def run_lockstep(
                     with lock:
                         store.add(result_row(planned, result, arrays), arrays)
                         bar.update()
-        except Exception as err:  # reported after the other stacks finished
-            errors.append(err)
+                    queue.done(planned)
+        except Exception as err:  # its trial goes back to the others
+            errors.append(f"stack {name}: {err}")
+            bar.write(f"stack {name} left the campaign: {err}")
+            queue.give_back(planned)
 
-    threads = [threading.Thread(target=drive, args=(k,)) for k in range(stacks)]
+    where = [(f"{k}", lockstep_stack(registry, k, log_dir, sensor_seed)) for k in range(stacks)]
+    where += [(f"{ep} {prefix}", joined_stack(ep, prefix)) for ep, prefix in remote]
+    threads = [threading.Thread(target=drive, args=w) for w in where]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
     bar.close()
-    if errors:
-        raise errors[0]
+    if queue.left:
+        raise TrialError(f"{queue.left} trials not run: every stack left ({'; '.join(errors)})")
+    return errors
+
+
+class TrialQueue:
+    """The campaign's trials for several stacks: a stack takes one, reports it done or gives
+    it back (it failed); `take` waits while trials are out, since one may come back."""
+
+    def __init__(self, todo: list[PlannedTrial]) -> None:
+        import collections
+        import threading
+
+        self._pending = collections.deque(todo)
+        self._out = 0
+        self._cond = threading.Condition()
+
+    def take(self) -> PlannedTrial | None:
+        """The next trial, or None when every trial is done."""
+        with self._cond:
+            while not self._pending and self._out:
+                self._cond.wait()
+            if not self._pending:
+                return None
+            self._out += 1
+            return self._pending.popleft()
+
+    def done(self, planned: PlannedTrial) -> None:
+        with self._cond:
+            self._out -= 1
+            self._cond.notify_all()
+
+    def give_back(self, planned: PlannedTrial | None) -> None:
+        """A failed stack's trial (None: it held none) for the stacks still running."""
+        with self._cond:
+            if planned is not None:
+                self._out -= 1
+                self._pending.appendleft(planned)
+            self._cond.notify_all()
+
+    @property
+    def left(self) -> int:
+        with self._cond:
+            return len(self._pending) + self._out
+
+
+@contextlib.contextmanager
+def joined_stack(endpoint: str, prefix: str) -> Iterator[StackDriver]:
+    """A stack already up on another machine (`slipguard up`, compose) at `endpoint` under
+    `prefix`: its predictor must serve each trial's model (`serve = "trial"`) from a registry
+    holding the campaign's models, its sensor the campaign's sensor_seed."""
+    import zenoh
+
+    from slipguard.bus.config import zenoh_config
+    from slipguard.bus.keys import Keys
+    from slipguard.stack.driver import StackDriver
+
+    with zenoh.open(zenoh_config("client", [], [endpoint])) as session:
+        driver = StackDriver(session, Keys(prefix), record="controller", watch=True)
+        try:
+            yield driver
+        finally:
+            driver.close()
 
 
 @contextlib.contextmanager
@@ -406,7 +471,7 @@ def lockstep_stack(
         open((log_dir or config.parent) / f"stack{index}.log", "w") as log,
         stack_up(plan, out=log) as (_, session),
     ):
-        driver = StackDriver(session, Keys(plan.prefix), record="controller")
+        driver = StackDriver(session, Keys(plan.prefix), record="controller", watch=True)
         try:
             yield driver
         finally:

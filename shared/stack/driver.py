@@ -57,7 +57,11 @@ class StackDriver:
         finger: str = DEFAULT_FINGER,
         *,
         record: str | None = None,
+        watch: bool = False,
     ) -> None:
+        """`watch`: a trial fails at once (TrialError) when one of its services leaves the bus
+        (its liveliness token goes), instead of waiting out the timeout: a campaign hands the
+        trial to another stack."""
         if record not in (None, *RECORD):
             raise ValueError(f"record must be one of {', '.join(RECORD)} or None, not {record!r}")
         self.session, self.keys, self.record = session, keys, record
@@ -75,6 +79,14 @@ class StackDriver:
                 (keys.baseline(finger), SensorBaseline, "baseline"),
             ]
         self._subs = [session.declare_subscriber(k, self._callback(t, f)) for k, t, f in streams]
+        self._left: queue.Queue[str] = queue.Queue()  # services whose token went (watch)
+        if watch:
+            self._subs.append(session.liveliness().declare_subscriber(keys.alive(), self._on_token))
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        service = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.DELETE and service in TRIAL_SERVICES:
+            self._left.put(service)
 
     def _callback(self, kind: type, field: str):
         def on_sample(sample: zenoh.Sample) -> None:
@@ -102,14 +114,22 @@ class StackDriver:
             self.trace = Trace()
         while not self._results.empty():
             self._results.get_nowait()
+        while not self._left.empty():
+            self._left.get_nowait()
         for service in TRIAL_SERVICES:
             self._start(service, spec)
         wait = timeout_s if timeout_s is not None else 30.0 + spec.max_frames * 0.05
         deadline = time.monotonic() + wait
         while True:
+            if not self._left.empty():
+                why = f"trial {spec.trial}: the {self._left.get()} left the bus (token gone)"
+                raise TrialError(why)
             try:
-                result = self._results.get(timeout=max(deadline - time.monotonic(), 0.01))
+                result = self._results.get(timeout=min(max(deadline - time.monotonic(), 0.01),
+                                                       0.5))  # fmt: skip
             except queue.Empty:
+                if time.monotonic() < deadline:
+                    continue
                 why = f"trial {spec.trial}: no result from the arm in {wait:g} s"
                 raise TrialError(why) from None
             if (result.trial, result.run) == (spec.trial, spec.run):

@@ -1,12 +1,15 @@
 """Campaigns: a small fixed-plane campaign through the four services equals the in-process one;
-a killed and resumed campaign gives the uninterrupted table."""
+a killed and resumed campaign gives the uninterrupted table; a stack killed mid-campaign hands
+its trial to the others."""
 
 import os
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -82,6 +85,68 @@ def test_campaign_through_the_services_equals_the_in_process_campaign(campaign):
         assert a.keys() == b.keys()
         for k in a:
             np.testing.assert_array_equal(a[k], b[k])  # NaN equals NaN here
+
+
+def stack_pids(prefix: str) -> list[int]:
+    """The processes of the stack under `prefix` (their command lines name it)."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if proc.name.isdigit() and prefix.encode() in argv:
+            pids.append(int(proc.name))
+    return pids
+
+
+def test_three_stacks_with_one_killed_give_the_single_stack_table(campaign, tmp_path):
+    planned = plane_trials(msgspec.structs.replace(SMALL, trials=2))
+    assert len(planned) == 8
+    alone, three = ResultStore(tmp_path / "alone"), ResultStore(tmp_path / "three")
+    run_in_process(planned, campaign / "models", alone, workers=2, progress=False)  # == 1 stack
+    killed: list[int] = []
+
+    def kill_stack_2() -> None:  # once a trial is stored, stack 2 is mid-campaign
+        deadline = time.monotonic() + 600
+        while not (three.root / "results.jsonl").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        for pid in stack_pids("slipguard/campaign2"):
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    killer = threading.Thread(target=kill_stack_2)
+    killer.start()
+    left = run_lockstep(planned, campaign / "models", three, stacks=3, progress=False)
+    killer.join()
+    assert len(killed) >= 4  # its four services (and whatever else it ran)
+    assert len(left) == 1 and left[0].startswith("stack 2: "), left
+    assert table(three) == table(alone)  # its trial was run by the other two
+
+
+def test_a_stack_up_elsewhere_joins_a_campaign_by_its_endpoint(campaign, tmp_path):
+    config = tmp_path / "stack.toml"
+    config.write_text(f'[predictor]\nregistry = "{campaign / "models"}"\nserve = "trial"\n'
+                      "[sensor]\nsensor_seed = 0\n")  # fmt: skip
+    up = subprocess.Popen([sys.executable, "-m", "slipguard", "up", "--config", str(config),
+                           "--clock", "lockstep", "--rig", "lab2"],
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    try:
+        for line in up.stdout:  # no fixed timeout: `up` says when its stack is ready
+            if m := re.search(r"endpoint (tcp/\S+)", line):
+                break
+        else:
+            raise AssertionError("slipguard up ended before its stack was ready")
+        planned = plane_trials(SMALL)
+        joined = ResultStore(tmp_path / "joined")
+        left = run_lockstep(planned, campaign / "models", joined, stacks=0, progress=False,
+                            remote=[(m[1], "slipguard/lab2")])  # fmt: skip
+    finally:
+        up.send_signal(signal.SIGINT)
+        up.communicate(timeout=60)
+    alone = ResultStore(tmp_path / "alone")
+    run_in_process(planned, campaign / "models", alone, workers=2, progress=False)
+    assert left == [] and table(joined) == table(alone)
 
 
 def run_cli(out, dataset, config):
