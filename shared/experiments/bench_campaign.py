@@ -113,62 +113,73 @@ def _run(label: str, todo: list[PlannedTrial], registry: Path, n: int, lockstep:
 
 
 def bench_campaign(
-    registry: Path, objects: list[str], trials: int, workers: int, stacks: int
-) -> tuple[Run, Run]:
+    registry: Path, objects: list[str], trials: int, workers: int, stacks: list[int]
+) -> tuple[Run, list[Run]]:
     """The first `trials` plane trials of `objects` whose model the registry holds, in-process
-    and through the services."""
+    and through the services, once for each number of local stacks in `stacks`."""
     planned = plane_trials(PlaneCampaign(objects=objects, trials=1))
     todo = [p for p in planned if (Path(registry) / p.spec.model).is_dir()][:trials]
     if not todo:
         raise UserError(f"{registry}: holds no model of a plane trial of {objects} "
                          "(train them with slipguard experiment plane)")  # fmt: skip
     base = _run("in-process", todo, registry, workers, lockstep=False)
-    stacked = _run("lockstep", todo, registry, stacks, lockstep=True)
-    if base.rows != stacked.rows:
+    runs = [
+        _run(f"lockstep, {n} stack" + "s" * (n > 1), todo, registry, n, lockstep=True)
+        for n in stacks
+    ]
+    if any(base.rows != r.rows for r in runs):
         raise RuntimeError("lockstep and in-process rows differ: unlike runs compared")
-    return base, stacked
+    return base, runs
 
 
-def report(base: Run, stacked: Run, workers: int, stacks: int) -> str:
-    """The benchmark's table (Markdown) and the full-campaign estimate."""
-    ratio = stacked.ms_per_frame / base.ms_per_frame
+def report(base: Run, runs: list[Run], workers: int) -> str:
+    """The benchmark's table (Markdown): wall time per frame of each way, its ratio to the
+    in-process run and to the first lockstep run (scaling), the full-campaign estimate."""
+    first = runs[0]
+    rows = [[f"in-process ({workers} workers)", f"{base.seconds:.1f}",
+             f"{base.ms_per_frame:.2f}", "1.00x", "-",
+             f"{FULL_CAMPAIGN_FRAMES * base.ms_per_frame / 60e3:.0f}"]]  # fmt: skip
+    for r in runs:
+        rows.append([r.label, f"{r.seconds:.1f}", f"{r.ms_per_frame:.2f}",
+                     f"{r.ms_per_frame / base.ms_per_frame:.2f}x",
+                     f"{first.ms_per_frame / r.ms_per_frame:.2f}x",
+                     f"{FULL_CAMPAIGN_FRAMES * r.ms_per_frame / 60e3:.0f}"])  # fmt: skip
     lines = [
-        f"{len(base.rows)} plane trials, {base.frames} frames; identical rows both ways",
+        f"{len(base.rows)} plane trials, {base.frames} frames; identical rows every way",
         "",
         md_table(
-            ["run", "wall s", "ms per frame"],
             [
-                [
-                    f"in-process ({workers} workers)",
-                    f"{base.seconds:.1f}",
-                    f"{base.ms_per_frame:.2f}",
-                ],
-                [
-                    f"lockstep ({stacks} stacks)",
-                    f"{stacked.seconds:.1f}",
-                    f"{stacked.ms_per_frame:.2f}",
-                ],
+                "run",
+                "wall s",
+                "ms per frame",
+                "/ in-process",
+                f"speed-up / {first.label}",
+                "full campaign's trials, min",
             ],
-        ),
-        "",
-        f"lockstep / in-process: {ratio:.2f}x per frame",
+            rows,
+        ),  # fmt: skip
     ]
-    if stacked.cpu_s:
-        per = ", ".join(f"{k} {v / stacked.frames * 1e3:.2f}" for k, v in stacked.cpu_s.items())
-        lines.append(f"lockstep CPU per frame (ms, all stacks' processes of each service): {per}")
-    for run in (base, stacked):
-        minutes = FULL_CAMPAIGN_FRAMES * run.ms_per_frame / 60e3
-        lines.append(f"full campaign's trials at the {run.label} rate: {minutes:.0f} min")
+    for r in runs:
+        if r.cpu_s:
+            per = ", ".join(f"{k} {v / r.frames * 1e3:.2f}" for k, v in r.cpu_s.items())
+            lines.append(f"{r.label}: CPU per frame (ms, each service's processes): {per}")
     return "\n".join(lines)
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    if args.trials < 1 or args.workers < 1 or args.stacks < 1:
+    if args.trials < 1 or args.workers < 1 or min(args.stacks) < 1:
         raise UserError("--trials, --workers and --stacks must be >= 1")
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]
-    base, stacked = bench_campaign(args.registry, objects, args.trials, args.workers, args.stacks)
-    print(report(base, stacked, args.workers, args.stacks))
+    base, runs = bench_campaign(args.registry, objects, args.trials, args.workers, args.stacks)
+    print(report(base, runs, args.workers))
     return 0
+
+
+def _counts(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: stack counts like 1,2,3") from None
 
 
 def add_parser(bsub: argparse._SubParsersAction) -> None:
@@ -183,5 +194,6 @@ def add_parser(bsub: argparse._SubParsersAction) -> None:
     p.add_argument("--objects", default="tape", help="objects, comma-separated (default tape)")
     p.add_argument("--trials", type=int, default=12, help="trials timed (default 12)")
     p.add_argument("--workers", type=int, default=2, help="in-process workers (default 2)")
-    p.add_argument("--stacks", type=int, default=2, help="lockstep stacks (default 2)")
+    p.add_argument("--stacks", type=_counts, default=[2],
+                   help="lockstep stacks, or several runs: 1,2,3 (default 2)")  # fmt: skip
     p.set_defaults(run=run_bench)

@@ -218,11 +218,13 @@ def test_a_store_refuses_to_resume_a_campaign_with_other_settings(tmp_path):
 
 
 def test_the_campaign_benchmark_times_both_ways_on_identical_rows(campaign):
-    base, stacked = bench_campaign(campaign / "models", ["box"], trials=2, workers=1, stacks=1)
-    assert base.rows == stacked.rows and len(base.rows) == 2
-    assert base.frames == stacked.frames > 100
-    assert set(stacked.cpu_s) == set(SERVICES) and all(v > 0 for v in stacked.cpu_s.values())
-    text = bench_report(base, stacked, 1, 1)
-    assert "lockstep / in-process" in text and "full campaign's trials at the lockstep" in text
+    base, runs = bench_campaign(campaign / "models", ["box"], trials=2, workers=1, stacks=[1, 2])
+    assert [len(r.rows) for r in runs] == [2, 2] and all(r.rows == base.rows for r in runs)
+    assert base.frames == runs[0].frames == runs[1].frames > 100
+    for r in runs:
+        assert set(r.cpu_s) == set(SERVICES) and all(v > 0 for v in r.cpu_s.values())
+    text = bench_report(base, runs, 1)
+    assert "| lockstep, 2 stacks |" in text and "speed-up / lockstep, 1 stack |" in text, text
+    assert "lockstep, 2 stacks: CPU per frame" in text
     with pytest.raises(UserError, match="holds no model"):
-        bench_campaign(campaign / "models", ["ball"], trials=2, workers=1, stacks=1)
+        bench_campaign(campaign / "models", ["ball"], trials=2, workers=1, stacks=[1])
