@@ -42,11 +42,25 @@ def test_up_with_a_wrong_config_key_says_so_once_before_starting_anything(tmp_pa
     ]
 
 
-def test_importing_the_simulator_prints_nothing_into_the_users_output():
-    code = "import slipguard.arm.world; print('done')"
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+SPAWNED = """
+import multiprocessing as mp
+def load(_):
+    import slipguard.arm.world
+    return "done"
+if __name__ == "__main__":
+    import slipguard.arm.world
+    with mp.get_context("spawn").Pool(1) as pool:  # as collect's and the campaigns' workers
+        print(*pool.map(load, [0]))
+"""
+
+
+def test_importing_the_simulator_prints_nothing_into_the_users_output(tmp_path):
+    script = tmp_path / "spawned.py"
+    script.write_text(SPAWNED)
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                          timeout=120, cwd=Path(__file__).parent)  # fmt: skip
     assert run.returncode == 0 and run.stdout == "done\n", run.stdout
+    assert "pybullet" not in run.stderr, run.stderr
 
 
 def test_a_campaign_joins_stacks_named_by_endpoint_and_prefix(capsys):
