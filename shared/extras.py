@@ -3,7 +3,7 @@
 The serving services (sensor, predictor, controller, the ROS 2 bridge and a real arm) need only
 the core install; the simulated rig needs `sim` (pybullet, which has no wheels for Python 3.12+
 or macOS arm64), training and evaluation `train` (scikit-learn, skl2onnx), the real Penn
-recordings and plots `data` (h5py, matplotlib).
+recordings and plots `data` (h5py, matplotlib), the live Foxglove view `view` (foxglove-sdk).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ EXTRAS = {
     "sim": ("pybullet",),
     "train": ("sklearn", "skl2onnx"),
     "data": ("h5py", "matplotlib"),
+    "view": ("foxglove",),
 }
 
 

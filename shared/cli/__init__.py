@@ -53,6 +53,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "make the credentials and access control files of a lab's rig"),
     "record": ("slipguard.tools.record",
                "record streams of a running stack into an MCAP file (opens in Foxglove Studio)"),
+    "view": ("slipguard.tools.view",
+             "the running stack live in Foxglove (a Foxglove WebSocket server)"),
     "info": ("slipguard.tools.info",
              "channels, message counts, duration and time range of an MCAP recording"),
     "trial": ("slipguard.tools.trial",
