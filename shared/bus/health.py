@@ -6,6 +6,7 @@ base (schema version + finiteness checks).
 
 from __future__ import annotations
 
+import os
 import threading
 from collections import deque
 
@@ -59,6 +60,8 @@ class Health(_Message, frozen=True, kw_only=True):
     # per inbox lane (subscription key or "control"): the most messages it held at once, so a
     # lane near its bound (issue 14: lockstep keeps one frame in flight) shows before it drops
     queued_peak: dict[str, int] = msgspec.field(default_factory=dict)
+    cpu_s: float = 0.0  # the process's CPU time so far (all threads; `slipguard top` rates it)
+    rss_mb: float = 0.0  # its resident memory now (0 where /proc is not there)
 
 
 _FIELDS = KeyCounters.__struct_fields__
@@ -106,3 +109,13 @@ def percentiles_ms(lat_ms: np.ndarray) -> tuple[float, float, float]:
         return 0.0, 0.0, 0.0
     p50, p90, p99 = np.percentile(lat_ms, [50, 90, 99])
     return float(p50), float(p90), float(p99)
+
+
+def rss_mb() -> float:
+    """This process's resident memory (MB), from /proc/self/statm; 0 where there is none."""
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+    except (OSError, ValueError, IndexError):
+        return 0.0
+    return pages * os.sysconf("SC_PAGE_SIZE") / 1e6

@@ -25,7 +25,7 @@ import msgspec
 import zenoh
 
 from slipguard.bus.config import BusConfig
-from slipguard.bus.health import Counters, Health, percentiles_ms
+from slipguard.bus.health import Counters, Health, percentiles_ms, rss_mb
 from slipguard.bus.inbox import Inbox, Lane
 from slipguard.errors import UserError
 from slipguard.messages import decode, encode
@@ -589,6 +589,8 @@ class ServiceShell:
             last_error=self.counters.last_error[:300],
             state=dict(self.state),
             queued_peak=self._inbox.peaks(),
+            cpu_s=time.process_time(),
+            rss_mb=rss_mb(),
             **totals,
         )
 

@@ -35,6 +35,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "status": ("slipguard.tools.status", "list the live services and their health counters"),
     "echo": ("slipguard.tools.echo",
              "print the messages on a key expression, decoded by the key's message type"),
+    "top": ("slipguard.tools.top",
+            "the services of a running stack live: CPU, memory, message rates, drops, latency"),
     "hz": ("slipguard.tools.hz", "rate, jitter and gaps of the streams on a key expression"),
     "sensor": ("slipguard.sensor.service",
                "publish BioTac frames: simulated from the arm's contact, or replayed"),

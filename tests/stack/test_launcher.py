@@ -380,3 +380,24 @@ def test_hz_reports_the_rate_and_no_missing_seq_of_every_live_stream(tmp_path):
     for finger in ("hb1", "hb2"):
         (line,) = [ln for ln in summary.splitlines() if f"/sensor/{finger}/frame:" in ln]
         assert "seq missing 0, reordered 0" in line and " Hz (" in line, line
+
+
+def test_top_shows_every_service_with_its_cpu_memory_and_message_rates(tmp_path):
+    stack = write_stack(tmp_path / "stack.toml", heartbeat_rows(["hb1", "hb2"], rate=50))
+    up = Up("--stack", str(stack), "--rig", "t")
+    try:
+        up.wait_for(r"ready: ")
+        ep = up.wait_for(r"endpoint (tcp/\S+)")[1]
+        pids = up.child_pids()
+        top = tool("top", "--connect", ep, "--rig", "t", "--every", "1", "--count", "2")
+    finally:
+        up.finish()
+    assert top.returncode == 0, top.stdout + top.stderr
+    last = top.stdout.strip().split("\n\n")[-1].splitlines()
+    assert last[1].split() == ["service", "pid", "cpu", "rss_mb", "in/s", "out/s", "drop", "sup",
+                               "rej", "err", "p50_ms", "p99_ms"]  # fmt: skip
+    rows = {r.split()[0]: r.split() for r in last[2:]}
+    assert sorted(rows) == ["hb1", "hb2"]
+    for name, row in rows.items():
+        assert row[1] == str(pids[name]) and row[2].endswith("%") and float(row[3]) > 0
+        assert float(row[5]) > 0  # each publishes its frames (the rate's value is the machine's)
