@@ -57,6 +57,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "record streams of a running stack into an MCAP file (opens in Foxglove Studio)"),
     "view": ("slipguard.tools.view",
              "the running stack live in Foxglove (a Foxglove WebSocket server)"),
+    "replay": ("slipguard.tools.replay",
+               "play a recording's streams back onto the bus (recorded pace, faster, or "
+               "stepped)"),
     "info": ("slipguard.tools.info",
              "channels, message counts, duration and time range of an MCAP recording"),
     "trial": ("slipguard.tools.trial",

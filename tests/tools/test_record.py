@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import jsonschema
@@ -40,6 +41,7 @@ from slipguard.messages import (
     SlipPrediction,
     TrialResult,
     VelocityCommand,
+    decode,
     encode,
 )
 from slipguard.sensor.replay import open_replay
@@ -398,3 +400,48 @@ def test_recover_never_overwrites_the_file_it_reads_nor_another(tmp_path, capsys
     assert "b.mcap" in capsys.readouterr().err
     assert (tmp_path / "b.mcap").read_bytes() == b"keep" and path.read_bytes() == before
     sink.close()
+
+
+# -- replay: every recorded stream back onto the bus -----------------------------------------
+def recording(path: Path, step_ns: int = 20_000_000) -> list[tuple[str, msgspec.Struct]]:
+    """A recording of sample_messages(), one every `step_ns` of log time."""
+    pairs = sample_messages()
+    sink = McapSink(path, PREFIX)
+    for i, (key, message) in enumerate(pairs):
+        sink.write(key, encode(message), 1_700_000_000_000_000_000 + i * step_ns)
+    sink.close()
+    return pairs
+
+
+def replayed(path: Path, to: str, **options) -> tuple[list[tuple[str, bytes]], Counter, float]:
+    """What a subscriber under `to` receives from a replay of `path` over loopback zenoh."""
+    from slipguard.tools.replay import replay
+
+    got: list[tuple[str, bytes]] = []
+    session, ep = listening_session()
+    with session, zenoh.open(dialler(ep)) as player:
+        session.declare_subscriber(
+            f"{to}/**", lambda s: got.append((str(s.key_expr), s.payload.to_bytes()))
+        )
+        start = time.monotonic()
+        sent = replay(player, path, PREFIX, to_prefix=to, **options)
+        seconds = time.monotonic() - start
+        assert wait_until(lambda: len(got) == sum(sent.values()))
+    return got, sent, seconds
+
+
+def test_replay_puts_every_stream_back_in_order_under_another_prefix(tmp_path):
+    pairs = recording(tmp_path / "trial.mcap")
+    got, sent, _ = replayed(tmp_path / "trial.mcap", "slipguard/again", speed=0)
+    moved = [(k.replace(PREFIX, "slipguard/again", 1), m) for k, m in pairs]
+    assert [(k, decode(type(m), p)) for (k, p), (_, m) in zip(got, pairs, strict=True)] == moved
+    assert sum(sent.values()) == len(pairs)
+
+
+def test_replay_keeps_the_recorded_pace_and_only_the_streams_asked_for(tmp_path):
+    pairs = recording(tmp_path / "trial.mcap", step_ns=20_000_000)
+    frames = [(k, m) for k, m in pairs if k == KEYS.frame("ff")]
+    got, _, seconds = replayed(tmp_path / "trial.mcap", "slipguard/again", speed=1.0,
+                               keys=[KEYS.frame("ff")])  # fmt: skip
+    assert [p for _, p in got] == [encode(m) for _, m in frames]
+    assert seconds >= (len(frames) - 1) * 0.020  # the frames' log times span 80 ms: never less
