@@ -5,7 +5,9 @@ as a Foxglove channel `/<key>`: the message decoded strictly (the key's type, as
 `echo` do), re-encoded as JSON with the type's JSON Schema (the schemas of the MCAP files), log
 time the wall clock. So the BioTac frames (19 electrodes, Pdc, Pac, Tdc, Tac), every served
 model's probability and class, the controller's mode and commanded velocity and the arm's pose
-are each a channel per finger. The server is the `foxglove-sdk` package's (the protocol is not
+are each a channel per finger; `/<prefix>/sensor/<finger>/fingertip` draws the fingertip in
+Foxglove's 3D panel, the 19 electrodes at their positions coloured by their change from the
+finger's baseline. The server is the `foxglove-sdk` package's (the protocol is not
 written here); Foxglove connects to ws://HOST:PORT, and deploy/foxglove/slipguard.json is a
 layout that plots all of it. Rejected payloads are counted, never served.
 """
@@ -21,15 +23,43 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 import zenoh
 
+from slipguard.constants import ELECTRODE_POSITIONS_MM, N_ELECTRODES
 from slipguard.data.mcap import SCHEMA_ENCODING, json_schema, stream_keys
 from slipguard.errors import UserError
 from slipguard.extras import need
-from slipguard.messages import MessageError, decode
+from slipguard.messages import BioTacFrame, MessageError, SensorBaseline, decode
 from slipguard.tools.bus import add_tool_bus, tool_prefix, tool_session
 
 DEFAULT_PORT = 8765  # Foxglove's own default for a WebSocket connection
+FULL_SCALE_COUNTS = 300.0  # an electrode this far from its rest level is drawn full red
+SPHERE_M = 0.0015  # drawn electrode diameter
+
+
+def electrode_colors(change: np.ndarray) -> np.ndarray:
+    """RGB (N, 3) of electrode changes from rest (counts): blue at rest to red at
+    FULL_SCALE_COUNTS either way (contact lowers or raises an electrode's reading)."""
+    level = np.clip(np.abs(np.asarray(change, float)) / FULL_SCALE_COUNTS, 0.0, 1.0)
+    return np.stack([level, 0.2 * (1 - level), 1.0 - level], axis=1)
+
+
+def fingertip_scene(frame_id: str, electrodes: list[int], rest: np.ndarray) -> Any:
+    """A Foxglove SceneUpdate: the 19 electrodes at their positions on the fingertip (sensor
+    frame, m), each coloured by its change from `rest` (electrode_colors)."""
+    import foxglove.messages as fm
+
+    rgb = electrode_colors(np.asarray(electrodes, float) - rest)
+    size = fm.Vector3(x=SPHERE_M, y=SPHERE_M, z=SPHERE_M)
+    upright = fm.Quaternion(x=0, y=0, z=0, w=1)
+    at = ELECTRODE_POSITIONS_MM / 1e3
+    spheres = [fm.SpherePrimitive(pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z),
+                                               orientation=upright),
+                                  size=size, color=fm.Color(r=r, g=g, b=b, a=1.0))
+               for (x, y, z), (r, g, b) in zip(at, rgb, strict=True)]  # fmt: skip
+    return fm.SceneUpdate(entities=[fm.SceneEntity(id="electrodes", frame_id=frame_id,
+                                                   spheres=spheres)])  # fmt: skip
 
 
 class LiveView:
@@ -44,6 +74,7 @@ class LiveView:
         self._lock = threading.Lock()
         self.served: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
+        self._rest: dict[str, np.ndarray] = {}  # frame key -> electrodes at rest (baseline)
 
     def _channel(self, key: str, kind: type) -> Any:
         with self._lock:
@@ -71,8 +102,26 @@ class LiveView:
         except MessageError:
             self.rejected[key] += 1
             return
-        self._channel(key, kind).log(msgspec.json.encode(message), log_time=time.time_ns())
+        now = time.time_ns()
+        self._channel(key, kind).log(msgspec.json.encode(message), log_time=now)
         self.served[key] += 1
+        if isinstance(message, SensorBaseline):  # the finger's rest level, for the picture
+            self._rest[key.rsplit("/", 1)[0] + "/frame"] = np.asarray(message.values[:N_ELECTRODES])
+        elif isinstance(message, BioTacFrame):
+            self._fingertip(key, message, now)
+
+    def _fingertip(self, key: str, frame: BioTacFrame, now: int) -> None:
+        rest = self._rest.setdefault(key, np.asarray(frame.electrodes, float))  # else: first
+        topic = key.rsplit("/", 1)[0] + "/fingertip"
+        with self._lock:
+            channel = self._channels.get(topic)
+            if channel is None:
+                from foxglove.channels import SceneUpdateChannel
+
+                channel = SceneUpdateChannel(f"/{topic}", context=self._context)
+                self._channels[topic] = channel
+        finger = key.rsplit("/", 2)[-2]
+        channel.log(fingertip_scene(f"biotac_{finger}", frame.electrodes, rest), log_time=now)
 
 
 def _plot(title: str, paths: list[str]) -> dict[str, Any]:
@@ -103,6 +152,9 @@ def layout(prefix: str, finger: str, models: list[str]) -> dict[str, Any]:
         "StateTransitions!mode": {"paths": [{"value": f"{cmd}.mode", "timestampMethod":
                                              "receiveTime"}], "isSynced": True},
         "RawMessages!frame": {"topicPath": frame, "diffEnabled": False, "expansion": "all"},
+        "3D!fingertip": {"followTf": f"biotac_{finger}", "topics": {
+            f"/{k.frame(finger).rsplit('/', 1)[0]}/fingertip": {"visible": True}},
+            "cameraState": {"distance": 0.05, "perspective": True}},
     }  # fmt: skip
     ids = list(plots)
 

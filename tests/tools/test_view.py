@@ -11,20 +11,30 @@ import struct
 import time
 
 import msgspec
+import numpy as np
 import pytest
 import zenoh
+from hypothesis import given
+from hypothesis import strategies as st
 
 from slipguard.bus.config import endpoint, free_ports, zenoh_config
 from slipguard.bus.keys import Keys
 from slipguard.messages import ArmState, SlipPrediction, VelocityCommand, encode
 from slipguard.testing.heartbeat import rest_frame
 from slipguard.tools.demo import DETECTOR, PREDICTOR
-from slipguard.tools.view import layout, serve
+from slipguard.tools.view import (
+    FULL_SCALE_COUNTS,
+    electrode_colors,
+    fingertip_scene,
+    layout,
+    serve,
+)
 
 websockets = pytest.importorskip("websockets")  # the test extra installs it
 PREFIX = "slipguard/view"
 KEYS = Keys(PREFIX)
 SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk's server speaks (Foxglove's app too)
+FINGERTIP = f"/{PREFIX}/sensor/index/fingertip"  # the drawn fingertip (foxglove.SceneUpdate)
 
 
 def messages() -> dict[str, msgspec.Struct]:
@@ -58,7 +68,8 @@ async def watch(port: int, publish) -> tuple[dict, dict[str, bytes]]:
         publish()  # the first sample of each key makes its channel
         deadline = time.monotonic() + 60
         subscribed: set[int] = set()
-        while len(got) < len(messages()) and time.monotonic() < deadline:
+        wanted = {f"/{k}" for k in messages()} | {FINGERTIP}
+        while not wanted <= set(got) and time.monotonic() < deadline:
             try:
                 m = await asyncio.wait_for(ws.recv(), 1.0)
             except TimeoutError:
@@ -108,6 +119,19 @@ def test_a_foxglove_client_sees_every_stream_as_a_channel_with_its_messages():
         assert json.loads(channels[topic]["schema"])["type"] == "object"
         assert got[topic] == msgspec.json.encode(message), topic
     assert view.rejected[KEYS.frame("index")] == 1
+    assert channels[FINGERTIP]["schemaName"] == "foxglove.SceneUpdate"
+    rest = np.asarray(rest_frame(3, 30).electrodes, float)  # no baseline: the first frame
+    expected = fingertip_scene("biotac_index", rest_frame(3, 30).electrodes, rest).encode()
+    assert got[FINGERTIP] == expected
+
+
+@given(st.lists(st.floats(-5000, 5000), min_size=1, max_size=19))
+def test_electrode_colours_go_from_blue_at_rest_to_red_at_full_scale_either_way(change):
+    rgb = electrode_colors(np.array(change))
+    assert rgb.shape == (len(change), 3) and ((rgb >= 0) & (rgb <= 1)).all()
+    np.testing.assert_allclose(rgb, electrode_colors(-np.array(change)))
+    np.testing.assert_allclose(electrode_colors(np.array([0.0, FULL_SCALE_COUNTS])),
+                               [[0.0, 0.2, 1.0], [1.0, 0.0, 0.0]])  # fmt: skip
 
 
 def test_the_layout_names_only_channels_and_fields_the_view_serves():
