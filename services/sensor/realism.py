@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from slipguard.constants import (
     FRAME_DT,
@@ -574,6 +575,8 @@ def definitions() -> str:
 # --- plots (Fig. 3 of the paper) ------------------------------------------------------------
 
 _ROWS = ("Pdc", "Pac", "electrodes", "Tdc", "Tac", "speed\n(m/s)", "label")
+SLIP_SHADE = "shaded: slip frames (label 1, §3.3)"
+LEAD_S = 0.5  # a comparison window starts this long before the first contact
 _LABEL_TICKS = {
     LABEL_UNKNOWN: "unknown",
     LABEL_NO_CONTACT: "none",
@@ -617,6 +620,7 @@ def _draw_trial(axes: Sequence, trial: Trial, title: str) -> None:
             color="tab:red",
             alpha=0.12,
             lw=0,
+            label=SLIP_SHADE if ax is axes[0] else None,
         )
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
@@ -634,29 +638,55 @@ def _label_rows(axes: Sequence) -> None:
         ax.set_ylabel(name if "\n" in name or name == "label" else f"{name}\n(counts)", fontsize=8)
 
 
+def _shade_legend(fig: Figure, axes: Sequence) -> None:
+    """The legend of the shaded phases (and the contact threshold), below the figure."""
+    handles, labels = axes[0].get_legend_handles_labels()
+    line = Line2D([], [], ls="--", lw=0.6, color="tab:red")
+    fig.legend([*handles, line], [*labels, f"contact threshold ({P_THRESH_COUNTS} counts)"],
+               loc="outside lower center", ncols=2, fontsize=8)  # fmt: skip
+
+
 def plot_traces(trial: Trial, path: Path | str, title: str | None = None) -> Path:
     """PNG of one trial's traces like the paper's Fig. 3 (tared counts; shaded = slip)."""
     fig = Figure(figsize=(10, 12), dpi=100, layout="constrained")
     axes = fig.subplots(len(_ROWS), 1, sharex=True)
     _draw_trial(axes, trial, _trial_title(trial, title))
     _label_rows(axes)
+    _shade_legend(fig, axes)
     return _save(fig, path)
 
 
-def plot_comparison(sim_trial: Trial, real_trial: Trial, path: Path | str) -> Path:
-    """PNG of a simulated and a real trial side by side, each row on one shared y scale."""
+def contact_window(trial: Trial, length_s: float) -> tuple[float, float]:
+    """A `length_s` window of the trial from just before its first contact (or its start)."""
+    touching = np.flatnonzero(trial.label != LABEL_NO_CONTACT)
+    start = max(0.0, touching[0] / FRAME_HZ - LEAD_S) if touching.size else 0.0
+    start = min(start, max(0.0, trial.n_frames / FRAME_HZ - length_s))
+    return start, start + length_s
+
+
+def comparison_figure(sim_trial: Trial, real_trial: Trial) -> Figure:
+    """A simulated and a real trial side by side: each row on one shared y scale, both columns
+    over the same time span (the shorter trial's length, from just before first contact)."""
     fig = Figure(figsize=(16, 12), dpi=100, layout="constrained")
     axes = fig.subplots(len(_ROWS), 2, sharex="col", sharey="row")
+    span = min(sim_trial.n_frames, real_trial.n_frames) / FRAME_HZ
     for col, (kind, trial) in enumerate((("simulated", sim_trial), ("real", real_trial))):
-        name = f"{kind}: {trial.meta.get('id', '')}"
+        name = f"{kind}: {trial.meta.get('id', '')} ({span:.1f} s shown)"
         _draw_trial(axes[:, col], trial, _trial_title(trial, name))
+        axes[0, col].set_xlim(*contact_window(trial, span))
     _label_rows(axes[:, 0])
+    _shade_legend(fig, axes[:, 0])
     rows = zip(_row_values(sim_trial), _row_values(real_trial), strict=True)
     for row, (sim_y, real_y) in enumerate(rows):
         lims = _robust_limits(np.concatenate([sim_y, real_y]))
         if lims is not None:
             axes[row, 0].set_ylim(*lims)
-    return _save(fig, path)
+    return fig
+
+
+def plot_comparison(sim_trial: Trial, real_trial: Trial, path: Path | str) -> Path:
+    """PNG of comparison_figure."""
+    return _save(comparison_figure(sim_trial, real_trial), path)
 
 
 def _row_values(trial: Trial) -> list[np.ndarray]:

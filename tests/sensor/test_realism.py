@@ -252,6 +252,26 @@ def test_plots_are_valid_pngs(real: list[dataset.Trial], tmp_path: Path) -> None
     assert cw > w and ch == h
 
 
+def test_the_comparison_shows_both_on_one_span_with_the_shading_explained(real):
+    penn = next(t for t in real if t.meta["source"] == "penn-haptics")
+    sim = synthetic_trial()
+    assert penn.n_frames != sim.n_frames  # unlike lengths: the window has to make them alike
+    fig = rz.comparison_figure(sim, penn)
+    axes = fig.axes
+    spans = {round(ax.get_xlim()[1] - ax.get_xlim()[0], 6) for ax in axes}
+    assert spans == {min(sim.n_frames, penn.n_frames) / rz.FRAME_HZ}
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()][0] == rz.SLIP_SHADE
+    for trial in (sim, penn):  # the window starts before first contact and stays in the trial
+        a, b = rz.contact_window(trial, 2.0)
+        first = np.flatnonzero(trial.label != rz.LABEL_NO_CONTACT)
+        assert (
+            a >= 0 and b <= max(trial.n_frames / rz.FRAME_HZ, 2.0) and b - a == pytest.approx(2.0)
+        )
+        if first.size and first[0] / rz.FRAME_HZ < trial.n_frames / rz.FRAME_HZ - 2.0:
+            assert a <= first[0] / rz.FRAME_HZ
+
+
 def test_write_report(real: list[dataset.Trial], tmp_path: Path) -> None:
     subset = [real[0], real[1], real[-1]]  # two Penn fingers and one slide sample
     path = rz.write_report([synthetic_trial()], subset, tmp_path / "out")
