@@ -358,31 +358,83 @@ def recover_mcap(src: Path | str, out: Path | str, *, force: bool = False) -> in
     """Rewrite every complete record of `src` (a killed recorder's file) into a finished MCAP
     file `out`, summary and footer included, so any MCAP reader opens it; `src` is untouched.
     Returns the messages written."""
-    src, out = Path(src), Path(out)
-    if src.resolve() == out.resolve():
-        raise RecordError(f"--out {out}: the recovered file must not overwrite {src}")
+    return rewrite_mcap([src], out, force=force, library="slipguard record --recover")
+
+
+DEDUPE_S = 5.0  # merging: the same message seen twice within this much log time is one
+
+
+def merge_mcap(sources: list[Path | str], out: Path | str, *, force: bool = False) -> int:
+    """One finished MCAP file of several recordings (several machines, or a killed recorder's
+    pieces), messages in log-time order (wall clock); a message recorded on two machines (the
+    same bytes on the same topic, within DEDUPE_S) is kept once. Returns the messages written."""
+    if len(sources) < 2:
+        raise RecordError("merging needs at least two recordings")
+    return rewrite_mcap(sources, out, force=force, library="slipguard record --merge")
+
+
+def rewrite_mcap(sources: list[Path | str], out: Path | str, *, force: bool = False,
+                 library: str = "slipguard record") -> int:  # fmt: skip
+    """Every complete message of `sources`, merged by log time, into a finished file `out`
+    (schemas and channels once per name and topic, metadata kept); the sources are untouched."""
+    import heapq
+    from collections import deque
+
+    paths, out = [Path(p) for p in sources], Path(out)
+    if any(p.resolve() == out.resolve() for p in paths):
+        raise RecordError(f"--out {out}: the new file must not overwrite a file it reads")
     check_out(out, force)
     tmp = out.with_name(f".{out.name}.part")
     n = 0
     with open(tmp, "wb") as f:
         writer = Writer(f, use_chunking=False, compression=CompressionType.NONE)
-        writer.start(library=f"slipguard record --recover (mcap {version('mcap')})")
-        schemas: dict[int, int] = {0: 0}
-        channels: dict[int, int] = {}
-        for record in _records(src):
-            if isinstance(record, Schema):
-                schemas[record.id] = writer.register_schema(record.name, record.encoding,
-                                                            record.data)  # fmt: skip
-            elif isinstance(record, Channel) and record.schema_id in schemas:
-                channels[record.id] = writer.register_channel(
-                    record.topic, record.message_encoding, schemas[record.schema_id],
-                    dict(record.metadata))  # fmt: skip
-            elif isinstance(record, Message) and record.channel_id in channels:
-                writer.add_message(channels[record.channel_id], record.log_time, record.data,
-                                   record.publish_time, record.sequence)  # fmt: skip
-                n += 1
-            elif isinstance(record, Metadata):
-                writer.add_metadata(record.name, dict(record.metadata))
+        writer.start(library=f"{library} (mcap {version('mcap')})")
+        schema_ids: dict[tuple[str, str, bytes], int] = {}
+        channel_ids: dict[tuple[str, int], int] = {}
+        metadata: list[Metadata] = []
+        streams = [_tagged(path, i, metadata) for i, path in enumerate(paths)]
+        recent: deque[tuple[int, tuple]] = deque()
+        seen: dict[tuple, int] = {}  # (channel, data) -> the source it came from first
+        for log_time, source, _, channel, schema, message in heapq.merge(*streams):
+            sid = schema_ids.get((schema.name, schema.encoding, schema.data))
+            if sid is None:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data)
+                schema_ids[(schema.name, schema.encoding, schema.data)] = sid
+            cid = channel_ids.get((channel.topic, sid))
+            if cid is None:
+                cid = writer.register_channel(channel.topic, channel.message_encoding, sid,
+                                              dict(channel.metadata))  # fmt: skip
+                channel_ids[(channel.topic, sid)] = cid
+            while recent and recent[0][0] < log_time - DEDUPE_S * 1e9:
+                seen.pop(recent.popleft()[1], None)
+            key = (cid, message.data)
+            if seen.get(key, source) != source:
+                continue  # the same message, recorded on another machine too
+            if key not in seen:
+                seen[key] = source
+                recent.append((log_time, key))
+            writer.add_message(cid, log_time, message.data, message.publish_time,
+                               message.sequence)  # fmt: skip
+            n += 1
+        for record in metadata:
+            writer.add_metadata(record.name, dict(record.metadata))
         writer.finish()
     tmp.replace(out)
     return n
+
+
+def _tagged(path: Path, index: int, metadata: list) -> Iterator[tuple]:
+    """(log time, source, n, channel, schema, message) of a file's messages, for heapq.merge
+    (source and n break ties, so records themselves are never compared)."""
+    schemas: dict[int, Schema] = {0: Schema(id=0, name="", encoding="", data=b"")}
+    channels: dict[int, Channel] = {}
+    for n, record in enumerate(_records(path)):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel) and record.schema_id in schemas:
+            channels[record.id] = record
+        elif isinstance(record, Message) and record.channel_id in channels:
+            channel = channels[record.channel_id]
+            yield (record.log_time, index, n, channel, schemas[channel.schema_id], record)
+        elif isinstance(record, Metadata):
+            metadata.append(record)

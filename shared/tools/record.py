@@ -27,6 +27,7 @@ from slipguard.data.mcap import (
     RecordError,
     RecordStats,
     check_out,
+    merge_mcap,
     recover_mcap,
     stream_keys,
 )
@@ -192,9 +193,19 @@ def _run_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_merge(args: argparse.Namespace) -> int:
+    if args.out is None:
+        raise UserError("--merge needs --out FILE.mcap (the merged file)")
+    n = merge_mcap(args.merge, args.out, force=args.force)
+    print(f"merged {n} messages of {len(args.merge)} recordings into {args.out}", flush=True)
+    return 0
+
+
 def _run_record(args: argparse.Namespace) -> int:
     if args.recover is not None:
         return _run_recover(args)
+    if args.merge:
+        return _run_merge(args)
     if args.out is None:
         raise UserError("--out FILE.mcap is needed (or --recover FILE)")
     if args.duration is not None and not args.duration > 0:
@@ -243,6 +254,9 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--recover", type=Path, metavar="FILE.mcap",
                    help="rewrite a killed recorder's FILE (every complete message) as a whole "
                    "file any MCAP reader opens: --out, default FILE.recovered.mcap")  # fmt: skip
+    p.add_argument("--merge", type=Path, nargs="+", metavar="FILE.mcap",
+                   help="merge recordings (several machines, by wall-clock log time; a message "
+                   "recorded twice is kept once) into --out")  # fmt: skip
     p.add_argument(
         "--key",
         action="append",

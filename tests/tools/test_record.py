@@ -445,3 +445,25 @@ def test_replay_keeps_the_recorded_pace_and_only_the_streams_asked_for(tmp_path)
                                keys=[KEYS.frame("ff")])  # fmt: skip
     assert [p for _, p in got] == [encode(m) for _, m in frames]
     assert seconds >= (len(frames) - 1) * 0.020  # the frames' log times span 80 ms: never less
+
+
+def test_recordings_of_two_machines_merge_by_time_with_shared_messages_once(tmp_path):
+    from slipguard.data.mcap import iter_mcap
+
+    pairs = sample_messages()
+    a, b = McapSink(tmp_path / "a.mcap", PREFIX), McapSink(tmp_path / "b.mcap", PREFIX)
+    t0 = 1_700_000_000_000_000_000
+    for i, (key, message) in enumerate(pairs):  # each machine saw its own half, in turns
+        (a if i % 2 else b).write(key, encode(message), t0 + i * 1_000_000)
+    a.write(KEYS.trial_result(), encode(pairs[-2][1]), t0 + len(pairs) * 1_000_000)
+    b.write(KEYS.trial_result(), encode(pairs[-2][1]), t0 + len(pairs) * 1_000_000 + 3)
+    a.close()
+    b.close()
+    out = tmp_path / "both.mcap"
+    assert main(["--merge", str(tmp_path / "a.mcap"), str(tmp_path / "b.mcap"), "--out",
+                 str(out)]) == 0  # fmt: skip
+    merged = list(iter_mcap(out))
+    assert [m.log_time for m in merged] == sorted(m.log_time for m in merged)
+    assert [k for k, _ in read_mcap(out)] == [k for k, _ in pairs] + [KEYS.trial_result()]
+    with open(out, "rb") as f:  # whole: mcap's own reader and its summary
+        assert make_reader(f).get_summary().statistics.message_count == len(pairs) + 1
