@@ -74,3 +74,13 @@ def test_a_campaign_joins_stacks_named_by_endpoint_and_prefix(capsys):
         err = capsys.readouterr().err.splitlines()[-1]
         assert err.startswith(f"slipguard experiment plane: error: argument --join: '{bad}'")
         assert why in err, err
+
+
+def test_a_misspelt_option_of_a_subcommand_prints_that_subcommands_usage(capsys):
+    with pytest.raises(SystemExit):
+        main(["experiment", "plane", "--quik"])
+    err = capsys.readouterr().err
+    assert err.startswith("usage: slipguard experiment plane ")
+    assert (
+        err.splitlines()[-1] == "slipguard experiment plane: error: unrecognized arguments: --quik"
+    )

@@ -120,14 +120,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     args, extra = parser.parse_known_args(argv)
     if extra:  # the command's own usage, not the top level's (`demo --trails 3`)
-        _subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extra)}")
+        _innermost(parser, argv).error(f"unrecognized arguments: {' '.join(extra)}")
     return run_cli(args.command, args.run, args)
 
 
-def _subparser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
-    """The parser of `command` (the one that can print its usage)."""
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    return sub.choices[command]
+def _innermost(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.ArgumentParser:
+    """The deepest (sub)command parser `argv` names (`experiment plane`), to print its usage."""
+    for word in argv:
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if subs and word in subs[0].choices:
+            parser = subs[0].choices[word]
+    return parser
 
 
 if __name__ == "__main__":

@@ -189,8 +189,8 @@ def run_campaign(args: argparse.Namespace) -> int:
     print(f"{len(planned)} trials, {len(done)} stored, {len(todo)} to run "
           f"({'in-process' if args.in_process else 'through the services, lockstep'})")  # fmt: skip
     start = time.perf_counter()
-    if args.workers < 1:
-        raise ConfigError(f"--workers {args.workers}: need at least 1")
+    if args.workers < (0 if args.join else 1):
+        raise ConfigError(f"--workers {args.workers}: need at least 1 (0 only with --join)")
     if args.in_process:
         if args.join:
             raise ConfigError("--join runs trials through stacks: not with --in-process")

@@ -377,14 +377,25 @@ def rewrite_mcap(sources: list[Path | str], out: Path | str, *, force: bool = Fa
                  library: str = "slipguard record") -> int:  # fmt: skip
     """Every complete message of `sources`, merged by log time, into a finished file `out`
     (schemas and channels once per name and topic, metadata kept); the sources are untouched."""
-    import heapq
-    from collections import deque
-
     paths, out = [Path(p) for p in sources], Path(out)
     if any(p.resolve() == out.resolve() for p in paths):
         raise RecordError(f"--out {out}: the new file must not overwrite a file it reads")
     check_out(out, force)
     tmp = out.with_name(f".{out.name}.part")
+    try:
+        n = _rewrite(paths, tmp, library)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a bad source leaves nothing behind
+        raise
+    tmp.replace(out)
+    return n
+
+
+def _rewrite(paths: list[Path], tmp: Path, library: str) -> int:
+    """rewrite_mcap's work: the sources merged into `tmp`; the messages written."""
+    import heapq
+    from collections import deque
+
     n = 0
     with open(tmp, "wb") as f:
         writer = Writer(f, use_chunking=False, compression=CompressionType.NONE)
@@ -416,10 +427,10 @@ def rewrite_mcap(sources: list[Path | str], out: Path | str, *, force: bool = Fa
             writer.add_message(cid, log_time, message.data, message.publish_time,
                                message.sequence)  # fmt: skip
             n += 1
-        for record in metadata:
-            writer.add_metadata(record.name, dict(record.metadata))
+        kept = {(r.name, tuple(sorted(r.metadata.items()))) for r in metadata}
+        for name, items in sorted(kept):  # each distinct record once
+            writer.add_metadata(name, dict(items))
         writer.finish()
-    tmp.replace(out)
     return n
 
 
@@ -431,9 +442,13 @@ def _tagged(path: Path, index: int, metadata: list) -> Iterator[tuple]:
     for n, record in enumerate(_records(path)):
         if isinstance(record, Schema):
             schemas[record.id] = record
-        elif isinstance(record, Channel) and record.schema_id in schemas:
+        elif isinstance(record, Channel):
+            if record.schema_id not in schemas:
+                raise McapFileError(f"{path}: channel {record.topic} has unknown schema id")
             channels[record.id] = record
-        elif isinstance(record, Message) and record.channel_id in channels:
+        elif isinstance(record, Message):
+            if record.channel_id not in channels:
+                raise McapFileError(f"{path}: message on unknown channel id {record.channel_id}")
             channel = channels[record.channel_id]
             yield (record.log_time, index, n, channel, schemas[channel.schema_id], record)
         elif isinstance(record, Metadata):

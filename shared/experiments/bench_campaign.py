@@ -103,7 +103,9 @@ def _run(label: str, todo: list[PlannedTrial], registry: Path, n: int, lockstep:
     cpu: dict[str, float] = {}
     if lockstep:
         with CpuSampler() as sampler:
-            run_lockstep(todo, registry, store, stacks=n, progress=False)
+            left = run_lockstep(todo, registry, store, stacks=n, progress=False)
+        if left:  # a row labelled n stacks must have run on n stacks
+            raise RuntimeError(f"{label}: a stack left mid-bench ({'; '.join(left)})")
         cpu = sampler.by_service()
     else:
         run_in_process(todo, registry, store, workers=n, progress=False)

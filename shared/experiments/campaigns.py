@@ -361,22 +361,25 @@ def run_lockstep(
     lock, errors = threading.Lock(), []
 
     def drive(name: str, stack: contextlib.AbstractContextManager[StackDriver]) -> None:
-        planned = None
         try:
             with stack as driver:
                 while (planned := queue.take()) is not None:
-                    result = driver.run(planned.spec)
-                    if result.end.startswith("aborted"):  # the stack failed, not the grip
-                        raise TrialError(f"trial {result.trial} {result.end}")
-                    arrays = trace_arrays(driver.trace, planned.spec.model)
-                    with lock:
-                        store.add(result_row(planned, result, arrays), arrays)
-                        bar.update()
+                    try:
+                        result = driver.run(planned.spec)
+                        if result.end.startswith("aborted"):  # the stack failed, not the grip
+                            raise TrialError(f"trial {result.trial} {result.end}")
+                        arrays = trace_arrays(driver.trace, planned.spec.model)
+                        with lock:
+                            store.add(result_row(planned, result, arrays), arrays)
+                            bar.update()
+                    except BaseException:
+                        queue.give_back(planned)  # now, not after this stack's shutdown
+                        raise
                     queue.done(planned)
-        except Exception as err:  # its trial goes back to the others
+        except Exception as err:  # its trial went back to the others
             errors.append(f"stack {name}: {err}")
             bar.write(f"stack {name} left the campaign: {err}")
-            queue.give_back(planned)
+            queue.give_back(None)  # wake the others (a stack that never came up held none)
 
     where = [(f"{k}", lockstep_stack(registry, k, log_dir, sensor_seed)) for k in range(stacks)]
     where += [(f"{ep} {prefix}", joined_stack(ep, prefix)) for ep, prefix in remote]

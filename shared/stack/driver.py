@@ -80,8 +80,15 @@ class StackDriver:
             ]
         self._subs = [session.declare_subscriber(k, self._callback(t, f)) for k, t, f in streams]
         self._left: queue.Queue[str] = queue.Queue()  # services whose token went (watch)
+        self.watch = watch
         if watch:
             self._subs.append(session.liveliness().declare_subscriber(keys.alive(), self._on_token))
+
+    def _missing(self) -> list[str]:
+        """The trial services whose liveliness token is not there now."""
+        replies = self.session.liveliness().get(self.keys.alive(), timeout=QUERY_TIMEOUT_S)
+        here = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
+        return [s for s in TRIAL_SERVICES if s not in here]
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -116,6 +123,8 @@ class StackDriver:
             self._results.get_nowait()
         while not self._left.empty():
             self._left.get_nowait()
+        if self.watch and (gone := self._missing()):  # left between two trials
+            raise TrialError(f"trial {spec.trial}: the {gone[0]} is not on the bus (no token)")
         for service in TRIAL_SERVICES:
             self._start(service, spec)
         wait = timeout_s if timeout_s is not None else 30.0 + spec.max_frames * 0.05

@@ -65,9 +65,8 @@ def rate(times: np.ndarray, seqs: np.ndarray | None = None) -> Rate | None:
     missing = reordered = None
     if seqs is not None:
         s = np.asarray(seqs, np.int64)
-        step = np.diff(s)
-        reordered = int(np.sum(step <= 0))
-        missing = int(np.sum(step[step > 1] - 1))
+        reordered = int(np.sum(np.diff(s) <= 0))
+        missing = int(s.max() - s.min() + 1 - np.unique(s).size)  # never seen in the span
     return Rate(
         count=len(times),
         hz=(len(times) - 1) / float(times[-1] - times[0]) if times[-1] > times[0] else float("inf"),

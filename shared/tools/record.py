@@ -202,6 +202,8 @@ def _run_merge(args: argparse.Namespace) -> int:
 
 
 def _run_record(args: argparse.Namespace) -> int:
+    if args.recover is not None and args.merge:
+        raise UserError("--recover and --merge exclude each other (--merge also recovers)")
     if args.recover is not None:
         return _run_recover(args)
     if args.merge:

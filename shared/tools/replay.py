@@ -22,7 +22,7 @@ from pathlib import Path
 import zenoh
 
 from slipguard.bus.keys import check_prefix
-from slipguard.data.mcap import RawMessage, decode_raw, iter_mcap
+from slipguard.data.mcap import McapFileError, RawMessage, decode_raw, iter_mcap, mcap_info
 from slipguard.errors import UserError
 from slipguard.messages import encode
 from slipguard.tools.bus import absolute_key, add_tool_bus, tool_prefix, tool_session
@@ -35,7 +35,11 @@ def plan(path: Path, prefix: str, to_prefix: str | None, keys: list[str]
     """(record, key to put it on, msgpack payload) for every message replayed, in file order."""
     wanted = [zenoh.KeyExpr(k) for k in keys]
     for raw in iter_mcap(path):
-        key = raw.topic
+        key = raw.topic.removeprefix("/")  # a Foxglove-style topic (`slipguard view`'s)
+        try:
+            zenoh.KeyExpr(key)
+        except zenoh.ZError:
+            raise McapFileError(f"{path}: topic {raw.topic!r} is not a zenoh key") from None
         if wanted and not any(w.intersects(zenoh.KeyExpr(key)) for w in wanted):
             continue
         payload = encode(decode_raw(path, raw))
@@ -56,6 +60,15 @@ def replay(session: zenoh.Session, path: Path, prefix: str, *, to_prefix: str | 
     publishers: dict[str, zenoh.Publisher] = {}
     first_log = start = None
     for raw, key, payload in plan(path, prefix, to_prefix, list(keys)):
+        pub = publishers.get(key)
+        if pub is None:
+            pub = publishers[key] = session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
+            waited = time.monotonic()
+            while not pub.matching_status.matching and time.monotonic() < waited + match_s:
+                time.sleep(0.01)
+            if start is not None:  # the pace goes on from here, not in a burst to catch up
+                start += time.monotonic() - waited
         if step is not None:
             step()
         elif speed > 0:
@@ -64,13 +77,6 @@ def replay(session: zenoh.Session, path: Path, prefix: str, *, to_prefix: str | 
             due = start + (raw.log_time - first_log) / 1e9 / speed
             if (wait := due - time.monotonic()) > 0:
                 time.sleep(wait)
-        pub = publishers.get(key)
-        if pub is None:
-            pub = publishers[key] = session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
-            end = time.monotonic() + match_s
-            while not pub.matching_status.matching and time.monotonic() < end:
-                time.sleep(0.01)
         pub.put(payload)
         sent[key] += 1
     return sent
@@ -83,6 +89,7 @@ def _run_replay(args: argparse.Namespace) -> int:
     to_prefix = check_prefix(args.to_prefix) if args.to_prefix else None
     keys = [absolute_key(k, prefix) for k in args.key or []]
     step = (lambda: input("Enter: next message ")) if args.step else None
+    mcap_info(args.file)  # a missing or corrupt file says so before anything connects
     with tool_session(args) as session:
         try:
             sent = replay(session, args.file, prefix, to_prefix=to_prefix, keys=keys,

@@ -100,11 +100,13 @@ class LiveView:
         try:
             message = decode(kind, sample.payload.to_bytes())
         except MessageError:
-            self.rejected[key] += 1
+            with self._lock:
+                self.rejected[key] += 1
             return
         now = time.time_ns()
         self._channel(key, kind).log(msgspec.json.encode(message), log_time=now)
-        self.served[key] += 1
+        with self._lock:
+            self.served[key] += 1
         if isinstance(message, SensorBaseline):  # the finger's rest level, for the picture
             self._rest[key.rsplit("/", 1)[0] + "/frame"] = np.asarray(message.values[:N_ELECTRODES])
         elif isinstance(message, BioTacFrame):

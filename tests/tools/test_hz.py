@@ -33,6 +33,6 @@ def test_dropped_messages_show_as_gaps_and_missing_seqs(n, data):
 
 def test_reordered_seqs_are_counted_and_a_message_without_seq_has_none():
     r = rate([0.0, 0.01, 0.02, 0.03], [0, 2, 1, 3])
-    assert r.reordered == 1
+    assert r.reordered == 1 and r.missing == 0  # late, not lost
     assert rate([0.0, 0.01, 0.03], None).missing is None
     assert rate([0.0], [0]) is None

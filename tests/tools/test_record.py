@@ -467,3 +467,19 @@ def test_recordings_of_two_machines_merge_by_time_with_shared_messages_once(tmp_
     assert [k for k, _ in read_mcap(out)] == [k for k, _ in pairs] + [KEYS.trial_result()]
     with open(out, "rb") as f:  # whole: mcap's own reader and its summary
         assert make_reader(f).get_summary().statistics.message_count == len(pairs) + 1
+
+
+def test_a_bad_source_is_one_line_and_leaves_no_file_behind(tmp_path, capsys):
+    from slipguard.cli import main as slipguard
+
+    good, bad = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    recording(good)
+    bad.write_bytes(b"not an mcap file at all")
+    out = tmp_path / "c.mcap"
+    assert main(["--merge", str(good), str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "b.mcap: not an MCAP file" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap", "b.mcap"]  # no .part left
+    # replay names the file, before it tries the bus (nothing listens on port 1)
+    assert slipguard(["replay", str(tmp_path / "nope.mcap"), "--connect", "tcp/127.0.0.1:1"]) == 2
+    assert "nope.mcap: cannot read" in capsys.readouterr().err
