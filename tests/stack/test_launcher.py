@@ -389,7 +389,7 @@ def test_top_shows_every_service_with_its_cpu_memory_and_message_rates(tmp_path)
         up.wait_for(r"ready: ")
         ep = up.wait_for(r"endpoint (tcp/\S+)")[1]
         pids = up.child_pids()
-        top = tool("top", "--connect", ep, "--rig", "t", "--every", "1", "--count", "2")
+        top = tool("top", "--connect", ep, "--rig", "t", "--every", "2", "--count", "2")
     finally:
         up.finish()
     assert top.returncode == 0, top.stdout + top.stderr
