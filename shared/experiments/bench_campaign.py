@@ -48,20 +48,26 @@ class Run:
         return self.seconds / self.frames * 1e3
 
 
+def cpu_seconds(pid: int | str) -> float:
+    """CPU seconds (user + system, every thread) process `pid` has used (/proc; OSError if
+    it is gone)."""
+    stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(stat[11]) + int(stat[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _service_cpu() -> dict[int, tuple[str, float]]:
     """pid -> (service, CPU seconds so far) of the running slipguard service processes."""
-    tick = os.sysconf("SC_CLK_TCK")
     out: dict[int, tuple[str, float]] = {}
     for pid in filter(str.isdigit, os.listdir("/proc")):
         try:
             args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            cpu = cpu_seconds(pid)
         except OSError:
             continue
         words = [a.decode(errors="replace") for a in args]
         name = next((w for w in words if w in SERVICES), None)
         if "slipguard" in words and name is not None:
-            out[int(pid)] = (name, (int(stat[11]) + int(stat[12])) / tick)
+            out[int(pid)] = (name, cpu)
     return out
 
 

@@ -30,6 +30,7 @@ from slipguard.bus.health import Health
 from slipguard.bus.keys import Keys
 from slipguard.constants import FRAME_HZ
 from slipguard.errors import UserError
+from slipguard.experiments.bench_campaign import cpu_seconds
 from slipguard.markdown import md_table
 from slipguard.messages import BioTacFrame, SensorBaseline, SlipPrediction, decode, encode
 
@@ -70,12 +71,6 @@ def _frame(seq: int, x: np.ndarray) -> BioTacFrame:
     return BioTacFrame(seq=seq, stamp_ns=time.monotonic_ns(), electrodes=x[:19].tolist(),
                        pac=x[19:41].tolist(), pdc=int(x[41]), tdc=int(x[42]),
                        tac=int(x[43]))  # fmt: skip
-
-
-def _cpu_s(pid: int) -> float:
-    """CPU seconds (user + system) the process has used."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def measure(registry: Path, raw: np.ndarray, fingers: int, seconds: float) -> HandRun:
@@ -140,7 +135,7 @@ def _drive(session, keys, proc, hand, n_models, raw, seconds) -> HandRun:
     t0 = time.monotonic_ns()
     for tick in range(total):
         if tick == warm:
-            cpu0, t_cpu0 = _cpu_s(proc.pid), time.monotonic()
+            cpu0, t_cpu0 = cpu_seconds(proc.pid), time.monotonic()
         wait = t0 + tick * 10**9 // FRAME_HZ - time.monotonic_ns()
         if wait > 0:
             time.sleep(wait / 1e9)
@@ -149,7 +144,7 @@ def _drive(session, keys, proc, hand, n_models, raw, seconds) -> HandRun:
             if tick >= warm:
                 sent[(f, tick)] = frame.stamp_ns
             frames[f].put(encode(frame))
-    cpu = (_cpu_s(proc.pid) - cpu0) / (time.monotonic() - t_cpu0)
+    cpu = (cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - t_cpu0)
     time.sleep(0.5)  # the last answers come in
     (reply,) = list(session.get(keys.health("predictor"), timeout=10.0))
     health = decode(Health, reply.ok.payload.to_bytes())

@@ -375,7 +375,7 @@ def run_lockstep(
                     except BaseException:
                         queue.give_back(planned)  # now, not after this stack's shutdown
                         raise
-                    queue.done(planned)
+                    queue.done()
         except Exception as err:  # its trial went back to the others
             errors.append(f"stack {name}: {err}")
             bar.write(f"stack {name} left the campaign: {err}")
@@ -416,7 +416,8 @@ class TrialQueue:
             self._out += 1
             return self._pending.popleft()
 
-    def done(self, planned: PlannedTrial) -> None:
+    def done(self) -> None:
+        """A trial taken is stored."""
         with self._cond:
             self._out -= 1
             self._cond.notify_all()

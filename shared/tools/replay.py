@@ -37,17 +37,16 @@ def plan(path: Path, prefix: str, to_prefix: str | None, keys: list[str]
     for raw in iter_mcap(path):
         key = raw.topic.removeprefix("/")  # a Foxglove-style topic (`slipguard view`'s)
         try:
-            zenoh.KeyExpr(key)
+            expr = zenoh.KeyExpr(key)
         except zenoh.ZError:
             raise McapFileError(f"{path}: topic {raw.topic!r} is not a zenoh key") from None
-        if wanted and not any(w.intersects(zenoh.KeyExpr(key)) for w in wanted):
+        if wanted and not any(w.intersects(expr) for w in wanted):
             continue
-        payload = encode(decode_raw(path, raw))
         if to_prefix is not None:
             if not key.startswith(prefix + "/"):
                 continue  # not a stream of the recorded prefix: nothing to move it to
             key = to_prefix + key[len(prefix) :]
-        yield raw, key, payload
+        yield raw, key, encode(decode_raw(path, raw))
 
 
 def replay(session: zenoh.Session, path: Path, prefix: str, *, to_prefix: str | None = None,
