@@ -79,7 +79,13 @@ async def watch(port: int, publish) -> tuple[dict, dict[str, bytes]]:
                 op = json.loads(m)
                 if op["op"] == "advertise":
                     channels.update({c["id"]: c for c in op["channels"]})
-                    new = [c for c in channels if c not in subscribed]
+                elif op["op"] == "status" and op["message"].startswith("Unknown channel ID: "):
+                    # foxglove-sdk sends an advertisement before it records the channel as
+                    # advertised to this client; a subscribe that lands in between is refused
+                    # (connected_client.rs, advertise_channels), so a client subscribes again.
+                    subscribed.discard(int(op["message"].rsplit(" ", 1)[1]))
+                new = [c for c in channels if c not in subscribed]
+                if new:
                     subscribed.update(new)
                     await ws.send(
                         json.dumps(
