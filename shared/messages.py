@@ -192,15 +192,30 @@ class SlipPrediction(_Message, frozen=True, kw_only=True):
     run: int = 0  # the trial attempt of the baseline it was tared with (SensorBaseline.run)
 
 
+class CollectionPlan(_Message, frozen=True, kw_only=True):
+    """A §3.2 data-collection trial's draws (`scenario = "collect"`): the procedure the
+    controller runs and, on the simulated rig, where the tip starts above the object."""
+
+    procedure: Name  # "slip" or "static"
+    target_pdc: Annotated[float, Meta(gt=0.0)]  # tared counts
+    survey_speed: Annotated[float, Meta(ge=0.0)] = 0.0  # m/s, tangential (slip trial)
+    survey_angle: float = 0.0  # rad, direction in the tangent plane
+    settle_frames: Annotated[int, Meta(ge=1)]  # frames at the target before the survey
+    start_offset: Annotated[list[float], Meta(min_length=2, max_length=2)]  # m, x y (sim)
+    rotations_deg: Annotated[list[float], Meta(min_length=2, max_length=2)]  # Fig. 5a (sim)
+
+
 class TrialSpec(_Message, frozen=True, kw_only=True):
-    """One stabilization trial, sent to every service before it starts (§3.6, §3.7).
+    """One trial, sent to every service before it starts: a stabilization trial (§3.6, §3.7)
+    or a data-collection trial (§3.2, `collection`).
 
     The arm builds the scenario, the sensor seeds its model, the controller follows `model`
-    with eq. (11) after the exit velocity; the same spec in-process gives the same trial.
+    with eq. (11) after the exit velocity (or runs the collection procedure); the same spec
+    in-process gives the same trial.
     """
 
     trial: Seq  # index within a campaign (also names the trial in results)
-    scenario: Name = "plane"  # "plane" (§3.6) or "partner" (§3.7)
+    scenario: Name = "plane"  # "plane" (§3.6), "partner" (§3.7) or "collect" (§3.2)
     object: Name
     seed: Seq
     model: Name  # the prediction stream the controller follows
@@ -215,6 +230,7 @@ class TrialSpec(_Message, frozen=True, kw_only=True):
     end_on_drop: bool = False  # the trial ends once the object has dropped (campaigns)
     run: Seq = 0  # the driver's attempt id, echoed in the TrialResult: a retry of a trial
     # number is never answered by the result (or the abort) of an earlier attempt
+    collection: CollectionPlan | None = None  # the "collect" scenario's plan (only there)
 
 
 class TrialResult(_Message, frozen=True, kw_only=True):

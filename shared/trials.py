@@ -14,7 +14,18 @@ from slipguard.constants import EXIT_LATERAL_STD, EXIT_NORMAL_MEAN, EXIT_NORMAL_
 from slipguard.messages import TrialSpec
 
 WALL_EXIT = np.array([-1.0, 0.0, 0.0])  # away from the wall's face (scene.WALL_X, normal -x)
-SCENARIOS = ("plane", "partner")
+SCENARIOS = ("plane", "partner", "collect")
+
+
+def check_scenario(spec: TrialSpec) -> TrialSpec:
+    """Reject a spec whose scenario no service runs, or a collection plan outside "collect"
+    (one line naming the field)."""
+    if spec.scenario not in SCENARIOS:
+        raise ValueError(f"trial {spec.trial}: scenario {spec.scenario!r}, expected {SCENARIOS}")
+    if (spec.scenario == "collect") != (spec.collection is not None):
+        raise ValueError(f"trial {spec.trial}: a collection plan goes with scenario 'collect' "
+                         f"and only there (scenario {spec.scenario!r})")  # fmt: skip
+    return spec
 
 
 def exit_velocity(rng: np.random.Generator) -> np.ndarray:

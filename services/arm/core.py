@@ -2,7 +2,9 @@
 
 Fixed-plane trial (§3.6): the finger rests away from everything for the sensor's baseline,
 then the object is pinned against the wall; from then on every command steps one frame. The
-scenario reports the object's drop (ground truth, simulation only).
+scenario reports the object's drop (ground truth, simulation only). Collection trial (§3.2):
+the object is fixed on the table and the tip starts just above it, turned by Fig. 5a's two
+random rotations; every command steps one frame from frame 0 on.
 """
 
 from __future__ import annotations
@@ -20,12 +22,14 @@ from slipguard.constants import (
     LABEL_STATIC,
     REST_FRAMES,
     SLIP_SPEED_THRESH_M_S,
+    TIP_RADIUS_M,
 )
-from slipguard.messages import ArmState, ContactState, VelocityCommand
+from slipguard.messages import ArmState, CollectionPlan, ContactState, VelocityCommand
 from slipguard.skin_mechanics import tip_stiffness
 from slipguard.tactile.labels import frame_sliding_speed, slip_onset
 
 DROP_M = 0.02  # the object counts as dropped once it has fallen this far from its pinned spot
+APPROACH_GAP_M = 0.004  # collection: the tip starts this far above the surface (a short descent)
 
 
 @dataclass(frozen=True)
@@ -131,3 +135,41 @@ class PlaneArmCore(ScenarioCore):
             return False
         moved = self.pin_position - self.world.object_pose()[0]
         return bool(moved[2] > DROP_M or np.linalg.norm(moved) > 2 * DROP_M)
+
+
+class CollectArmCore(ScenarioCore):
+    """A §3.2 collection trial: the object fixed on the table, the tip started above it at the
+    plan's offset and rotations; one frame per command from frame 0 (the controller's
+    procedure rests, descends, surveys and retreats)."""
+
+    hold_frame = 0  # sliding counts from the first frame
+    dropped = False  # the object is fixed
+    pinned_force = 0.0
+
+    def __init__(self, object_name: str, plan: CollectionPlan, seed: int,
+                 limits: SafetyLimits = DEFAULT_LIMITS) -> None:  # fmt: skip
+        super().__init__(limits)
+        self.world = World(object_name, scene="table", fixed_object=True, seed=seed)
+        self.world.reset_tip(self._start(plan), start_orientation(*plan.rotations_deg))
+        self.seq = 0
+
+    def _start(self, plan: CollectionPlan) -> np.ndarray:
+        """Tip cap centre above the object's top at the plan's offset, APPROACH_GAP_M clear."""
+        x, y = self.world.object_xy() + np.asarray(plan.start_offset)
+        return np.array([x, y, self.world.top_height(x, y) + TIP_RADIUS_M + APPROACH_GAP_M])
+
+    def _step(self, v: np.ndarray, w: np.ndarray | None = None) -> tuple[ArmState, ContactState]:
+        state = self.world.step(v, np.zeros(3) if w is None else w, seq=self.seq)
+        self.seq += 1
+        return state
+
+
+def start_orientation(roll_x_deg: float, roll_y_deg: float) -> np.ndarray:
+    """The nominal table pose of the tip (pad down) turned by the two random rotations of
+    Fig. 5a about the world x and y axes; a quaternion (x, y, z, w)."""
+    from scipy.spatial.transform import Rotation
+
+    from slipguard.arm.scene import table_orientation
+
+    turn = Rotation.from_euler("xy", [roll_x_deg, roll_y_deg], degrees=True)
+    return (turn * Rotation.from_quat(table_orientation())).as_quat()

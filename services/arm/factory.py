@@ -10,13 +10,12 @@ from slipguard.arm.core import PlaneArmCore, PlaneScenario, ScenarioCore
 from slipguard.arm.objects import get_spec
 from slipguard.arm.safety import DEFAULT_LIMITS, SafetyLimits
 from slipguard.messages import TrialResult, TrialSpec, VelocityCommand
-from slipguard.trials import SCENARIOS
+from slipguard.trials import check_scenario
 
 
 def check_spec(spec: TrialSpec) -> TrialSpec:
     """Reject a spec no service can run (one line naming the field)."""
-    if spec.scenario not in SCENARIOS:
-        raise ValueError(f"trial {spec.trial}: scenario {spec.scenario!r}, expected {SCENARIOS}")
+    check_scenario(spec)
     get_spec(spec.object)
     return spec
 
@@ -32,6 +31,10 @@ def arm_core(spec: TrialSpec, limits: SafetyLimits = DEFAULT_LIMITS) -> Scenario
             object=spec.object, seed=spec.seed, squeeze_factor=spec.pin_factor
         )
         return PartnerArmCore(scenario, limits)
+    if spec.scenario == "collect":
+        from slipguard.arm.core import CollectArmCore
+
+        return CollectArmCore(spec.object, spec.collection, spec.seed, limits)
     plane = PlaneScenario(spec.object, pin_factor=spec.pin_factor, seed=spec.seed)
     return PlaneArmCore(plane, limits)
 

@@ -1,16 +1,22 @@
-"""The controller's part of a trial: the eq. (11) stabilizer from a TrialSpec."""
+"""The controller's part of a trial from a TrialSpec: the eq. (11) stabilizer, or the §3.2
+collection procedure for a "collect" spec."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from slipguard.controller.procedures import CollectionCore
 from slipguard.controller.stabilize import Stabilizer, StabilizerConfig
 from slipguard.messages import TrialSpec
+from slipguard.trials import check_scenario
 
 
-def controller_core(spec: TrialSpec, **limits: float) -> Stabilizer:
+def controller_core(spec: TrialSpec, **limits: float) -> Stabilizer | CollectionCore:
     """The eq. (11) stabilizer following `spec.model`; `limits` are other StabilizerConfig
-    fields (max_speed, stale_ms); the pressing limit is the arm's (max_press_force_n)."""
+    fields (max_speed, stale_ms); the pressing limit is the arm's (max_press_force_n). A
+    "collect" spec gets its collection procedure (the arm's limits hold there too)."""
+    if check_scenario(spec).collection is not None:
+        return CollectionCore(spec.collection)
     config = StabilizerConfig(
         model=spec.model,
         delta=spec.delta,

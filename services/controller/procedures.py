@@ -7,6 +7,10 @@ same, but the survey phase is one second of static contact in which the arm hold
 sensor's noise with a velocity step every frame, and those steps made the simulated Pac during
 a hold twice as lively as a real squeeze's. Inputs are the frame's raw counts and the
 fingertip orientation; output is a world-frame velocity command. No clock, no I/O.
+
+`CollectionCore` is what the controller service (and the in-process collection) runs for a
+"collect" TrialSpec: the procedure behind the stabilizer's interface, answering every frame
+from the frame itself (no prediction is awaited, no watchdog: collection needs no model).
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from slipguard.constants import (
 )
 from slipguard.controller.survey import SurveyController, SurveyGains
 from slipguard.geometry import quat_to_matrix
+from slipguard.messages import ArmState, BioTacFrame, CollectionPlan, SensorBaseline, SlipPrediction
+from slipguard.messages import VelocityCommand as Cmd
 from slipguard.tactile.normal import contact_normal
 
 
@@ -159,3 +165,56 @@ class CollectionProcedure:
     @property
     def done(self) -> bool:
         return self.phase == Phase.DONE
+
+
+def procedure_plan(plan: CollectionPlan) -> ProcedurePlan:
+    """The procedure of a TrialSpec's collection plan (the defaults for everything else)."""
+    return ProcedurePlan(
+        procedure=plan.procedure,
+        target_pdc=plan.target_pdc,
+        survey_speed=plan.survey_speed,
+        survey_angle=plan.survey_angle,
+        settle_frames=plan.settle_frames,
+    )
+
+
+class CollectionCore:
+    """A §3.2 procedure with the controller service's core interface: arm state and frame in,
+    the frame's command out (its mode names the phase the procedure is in after the frame:
+    rest, approach, survey, retreat, then done); predictions are ignored."""
+
+    model = ""  # follows no prediction stream
+    awaits_predictions = False
+    predictor_alive = True  # not watched: collection needs no predictor
+
+    def __init__(self, plan: CollectionPlan) -> None:
+        self.procedure = CollectionProcedure(procedure_plan(plan))
+        self.mode = "rest"
+        self._raw: np.ndarray | None = None
+        self._turn = np.array([0.0, 0.0, 0.0, 1.0])
+
+    def on_arm(self, state: ArmState) -> None:
+        self._turn = np.asarray(state.tip_orientation, float)
+
+    def on_frame(self, frame: BioTacFrame) -> None:
+        self._raw = frame.vector()
+
+    def unanswered(self, seq: int, stamp_ns: int) -> Cmd:
+        """The command for frame `seq`: the procedure's next velocity."""
+        v = self.procedure.step(self._raw, self._turn)
+        self.mode = self.procedure.phase.name.lower()  # rest, approach, survey, retreat, done
+        return Cmd(seq=seq, stamp_ns=stamp_ns, linear=[float(a) for a in v], mode=self.mode)
+
+    # The stabilizer's other inputs: nothing to do for a collection procedure.
+    def on_baseline(self, baseline: SensorBaseline) -> None:
+        """The procedure tares with its own rest frames (§3.2)."""
+
+    def on_prediction(self, pred: SlipPrediction, now_ns: int) -> Cmd | None:
+        return None
+
+    def on_predictor_alive(self, alive: bool) -> None: ...
+    def on_alive(self, now_ns: int) -> None: ...
+    def expect_prediction(self, now_ns: int) -> None: ...
+    def nothing_awaited(self) -> None: ...
+    def on_tick(self, now_ns: int) -> Cmd | None:
+        return None

@@ -27,7 +27,8 @@ from slipguard.bus.service_main import add_service_parser, run_service, service_
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.stack import StackConfig, inbox_capacity
 from slipguard.controller.factory import controller_core
-from slipguard.controller.stabilize import Stabilizer, idle_command
+from slipguard.controller.procedures import CollectionCore
+from slipguard.controller.stabilize import Stabilizer
 from slipguard.data.trace import Trace
 from slipguard.messages import (
     ArmState,
@@ -77,7 +78,7 @@ class ControllerService:
         self.key_cmd = keys.cmd(finger)
         self.key_arm, self.key_frame = keys.arm_state(), keys.frame(finger)
         self.key_baseline, self.key_slip = keys.baseline(finger), keys.slip(finger)
-        self.ctl: Stabilizer | None = None
+        self.ctl: Stabilizer | CollectionCore | None = None
         self.spec: TrialSpec | None = None
         self.join = Join()
         self.trace = Trace()  # of the trial `spec`: what arrived and what was sent
@@ -191,7 +192,7 @@ class ControllerService:
         self._keep("predictions", pred)
         if self.ctl is None:
             return
-        if pred.model != self.ctl.config.model:
+        if pred.model != self.ctl.model:
             if self.realtime:
                 self.advance()  # a frame put off behind this prediction is answered now
             return
@@ -238,7 +239,7 @@ class ControllerService:
     def _awaits(self, seq: int) -> bool:
         """Does frame `seq` (arrived, not answered) still wait for its prediction?"""
         item = self.join.frames[seq]
-        return item.had_baseline and self.ctl.mode != "safe" and seq not in self.join.preds
+        return item.had_baseline and self.ctl.awaits_predictions and seq not in self.join.preds
 
     def _complete(self, seq: int) -> bool:
         """Has everything frame `seq` needs arrived (arm state, frame, prediction if due)?"""
@@ -272,12 +273,8 @@ class ControllerService:
         self.join.next_seq = seq + 1
         if pred is not None:
             cmd = ctl.on_prediction(pred, now_ns=time.monotonic_ns())
-        elif ctl.mode == "safe":
-            cmd = VelocityCommand(
-                seq=seq, stamp_ns=frame.stamp_ns, linear=[0.0, 0.0, 0.0], mode="safe"
-            )
         else:
-            cmd = idle_command(seq, frame.stamp_ns)
+            cmd = ctl.unanswered(seq, frame.stamp_ns)
         self.publish(cmd)
         if cmd.mode == "done":
             log.info("trial %d done at frame %d", self.spec.trial, seq)

@@ -123,6 +123,16 @@ class Stabilizer:
         """Is the predictor's liveliness token present (as last reported)?"""
         return self._predictor_alive
 
+    @property
+    def model(self) -> str:
+        """The prediction stream followed ("" = any)."""
+        return self.config.model
+
+    @property
+    def awaits_predictions(self) -> bool:
+        """Does a frame (after the baseline) wait for its prediction? Not in safe mode."""
+        return self.mode != "safe"
+
     # --- outputs ----------------------------------------------------------------------------
     def on_prediction(self, pred: SlipPrediction, now_ns: int) -> Cmd | None:
         """The command for the frame after `pred.seq`, or None if the stream is not ours."""
@@ -133,6 +143,13 @@ class Stabilizer:
         if self.mode == "safe":
             return self._command(pred, np.zeros(3))
         return self._command(pred, self._law(pred))
+
+    def unanswered(self, seq: int, stamp_ns: int) -> Cmd:
+        """The command for a frame no prediction answers: hold still ("safe" in safe mode,
+        "idle" before the sensor's baseline)."""
+        if self.mode == "safe":
+            return Cmd(seq=seq, stamp_ns=stamp_ns, linear=[0.0, 0.0, 0.0], mode="safe")
+        return idle_command(seq, stamp_ns)
 
     def expect_prediction(self, now_ns: int) -> None:
         """A frame now waits for a prediction: the staleness clock runs from here unless a

@@ -18,7 +18,10 @@ def sensor_core(
 ) -> SimSensorCore:
     """The simulated BioTac of a trial: the physical sensor is `sensor_seed` (the dataset seed
     the models were trained on, as collect.py builds it), the noise follows the trial's seed
-    (trials of one seed meet the same noise, whichever model they follow)."""
+    (trials of one seed meet the same noise, whichever model they follow; a collection trial's
+    seed is its noise seed, as collect.py draws it)."""
     noise_seed = int(np.random.default_rng([spec.seed, 1]).integers(2**31))  # paired by seed
+    if spec.scenario == "collect":
+        noise_seed = spec.seed
     model = BioTacModel(sensor_seed, sensor_id=sensor_id, noise_seed=noise_seed)
     return SimSensorCore(model, rest_frames)

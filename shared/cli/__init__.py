@@ -19,7 +19,8 @@ from slipguard.extras import MissingExtraError, need_extra
 # command: (module defining add_subcommand, one-line help shown by `slipguard --help`)
 COMMANDS: dict[str, tuple[str, str]] = {
     "collect": ("slipguard.cli.collect",
-                "simulate the paper's data collection (§3.2) and write a labelled dataset"),
+                "the paper's data collection (§3.2), simulated or on a running stack, written "
+                "as a labelled dataset"),
     "realism": ("slipguard.cli.realism",
                 "compare simulated trials with the real BioTac recordings (table + PNG)"),
     "import-real": ("slipguard.cli.import_real",

@@ -1,21 +1,23 @@
-"""Simulated data collection (§3.2), labelling (§3.3) and the dataset directory, in-process.
+"""Data collection (§3.2), labelling (§3.3) and the dataset directory.
 
-Each trial composes the cores directly: the pybullet arm stand-in steps a frame under the
-velocity command, the BioTac model turns the frame's contact state into raw counts, and the
-collection procedure (eq. 10 controller) reads the counts and commands the next frame. Trials
-run in parallel worker processes; every finished trial is written atomically and recorded in the
-manifest, so an interrupted collection resumes where it stopped and the same seed gives a
-byte-identical dataset.
+Each trial is a "collect" TrialSpec, run by the cores every service builds for it: the arm
+(pybullet stand-in) steps a frame under the velocity command, the BioTac model turns the
+frame's contact state into raw counts, and the controller's collection procedure (eq. 10)
+reads the counts and commands the next frame. In-process the cores are composed directly and
+trials run in parallel worker processes; `slipguard collect --connect` runs the same specs one
+after another through the services of a running stack (a lab's own arm, or the simulated
+stack, where the same seed gives the same trials). Every finished trial is written atomically
+and recorded in the manifest, so an interrupted collection resumes where it stopped and the
+same seed gives a byte-identical dataset.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
@@ -29,13 +31,13 @@ from slipguard.constants import (
     LABEL_STATIC,
     SETTLE_FRAMES,
     SURVEY_SPEED_MAX,
-    TIP_RADIUS_M,
     X_ELECTRODES,
     X_PAC,
     X_PDC,
     X_TAC,
     X_TDC,
 )
+from slipguard.controller.procedures import ProcedurePlan
 from slipguard.data.dataset import (
     FORMAT_VERSION,
     DatasetError,
@@ -46,10 +48,21 @@ from slipguard.data.dataset import (
     write_trial,
 )
 from slipguard.data.split import held_out_repetitions
+from slipguard.data.trace import Trace
+from slipguard.messages import (
+    BioTacFrame,
+    CollectionPlan,
+    ContactState,
+    SensorBaseline,
+    SlipPrediction,
+    TrialSpec,
+)
 from slipguard.pool import spawn_map
 from slipguard.tactile.labels import LABEL_SCHEMES, frame_sliding_speed, trial_labels
 
-APPROACH_GAP_M = 0.004  # start this far above the surface: a short, untouched descent
+if TYPE_CHECKING:
+    from slipguard.stack.driver import StackDriver
+
 MAX_TRIAL_S = 8.0  # hard cap on a trial's length
 
 
@@ -92,60 +105,83 @@ def trial_seed(seed: int, spec: CollectionTrial) -> int:
     return int(np.random.SeedSequence(words).generate_state(1)[0])
 
 
-def start_orientation(roll_x_deg: float, roll_y_deg: float) -> np.ndarray:
-    """The nominal table pose of the tip (pad down) turned by the two random rotations of
-    Fig. 5a about the world x and y axes; a quaternion (x, y, z, w)."""
-    from scipy.spatial.transform import Rotation
-
-    from slipguard.arm.scene import table_orientation
-
-    turn = Rotation.from_euler("xy", [roll_x_deg, roll_y_deg], degrees=True)
-    return (turn * Rotation.from_quat(table_orientation())).as_quat()
-
-
-def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Trial:
-    """Simulate one §3.2 trial and label it (§3.3); deterministic for (seed, spec)."""
-    from slipguard.arm.world import World
-    from slipguard.controller.procedures import CollectionProcedure, ProcedurePlan
-    from slipguard.sensor.biotac import BioTacModel
-
+def collection_spec(spec: CollectionTrial, seed: int, config: CollectConfig) -> TrialSpec:
+    """The TrialSpec of one §3.2 trial: its random draws (Fig. 5a's rotations, the survey's
+    speed and direction, the start offset, a random settle) from the trial seed."""
     tseed = trial_seed(seed, spec)
     rng = np.random.default_rng(tseed)
     rolls = rng.uniform(-config.tilt_deg, config.tilt_deg, size=2)
-    plan = ProcedurePlan(
-        procedure=spec.procedure,
-        target_pdc=spec.target_pdc,
-        survey_speed=float(rng.uniform(config.survey_speed_min, SURVEY_SPEED_MAX)),
-        survey_angle=float(rng.uniform(0.0, 2 * np.pi)),
-    )
+    speed = float(rng.uniform(config.survey_speed_min, SURVEY_SPEED_MAX))
+    angle = float(rng.uniform(0.0, 2 * np.pi))
     offset = rng.uniform(-0.004, 0.004, size=2)
+    settle = SETTLE_FRAMES
     if config.settle_frames_max > SETTLE_FRAMES:  # drawn last: the default draws nothing more
         settle = int(rng.integers(SETTLE_FRAMES, config.settle_frames_max + 1))
-        plan = dataclasses.replace(plan, settle_frames=settle)
-    procedure = CollectionProcedure(plan)
-    sensor = BioTacModel(seed=seed, noise_seed=tseed)
-    rows, tips, turns, slip_speed, normal_force = [], [], [], [], []
-    with World(spec.object, scene="table", fixed_object=True, seed=tseed) as world:
-        world.reset_tip(_start_position(world, offset), start_orientation(*rolls))
-        velocity = np.zeros(3)
-        for seq in range(int(MAX_TRIAL_S * FRAME_HZ)):
-            arm, contact = world.step(velocity, seq=seq)
-            frame = sensor.frame(contact)
-            raw = np.array([*frame.electrodes, *frame.pac, frame.pdc, frame.tdc, frame.tac], float)
-            rows.append(raw)
-            tips.append(arm.tip_position)
-            turns.append(arm.tip_orientation)
-            fn = np.asarray(contact.normal_force)
-            slip_speed.append(frame_sliding_speed(fn, contact.slip_velocity))
-            normal_force.append(float(fn.mean()))
-            velocity = procedure.step(raw, np.asarray(arm.tip_orientation))
-            if procedure.done:
-                break
-    raw = np.array(rows)
-    baseline = procedure.baseline if procedure.baseline is not None else raw.mean(axis=0)
+    plan = CollectionPlan(procedure=spec.procedure, target_pdc=float(spec.target_pdc),
+                          survey_speed=speed, survey_angle=angle, settle_frames=settle,
+                          start_offset=offset.tolist(), rotations_deg=rolls.tolist())  # fmt: skip
+    return TrialSpec(trial=0, scenario="collect", object=spec.object, seed=tseed, model="",
+                     exit_velocity=[0.0, 0.0, 0.0], max_frames=int(MAX_TRIAL_S * FRAME_HZ),
+                     collection=plan)  # fmt: skip
+
+
+class _NoPredictor:
+    """A collection follows no model."""
+
+    def reset(self) -> None: ...
+    def on_baseline(self, baseline: SensorBaseline) -> None: ...
+    def on_frame(self, frame: BioTacFrame) -> list[SlipPrediction]:
+        return []
+
+
+class _Felt:
+    """The sensor core, keeping every contact state it is given (the simulator's truth)."""
+
+    def __init__(self, sensor: Any) -> None:
+        self.sensor, self.contacts = sensor, []
+
+    def on_contact(self, contact: ContactState) -> list:
+        self.contacts.append(contact)
+        return self.sensor.on_contact(contact)
+
+
+def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Trial:
+    """Simulate one §3.2 trial in-process and label it (§3.3); deterministic for (seed, spec).
+    The cores every service builds for its "collect" TrialSpec, composed directly (the same
+    loop as `slipguard collect --connect` runs through the services)."""
+    from slipguard.arm.factory import arm_core
+    from slipguard.controller.factory import controller_core
+    from slipguard.sensor.factory import sensor_core
+    from slipguard.stack.runner import run_loop
+
+    tspec = collection_spec(spec, seed, config)
+    arm = arm_core(tspec)
+    try:
+        sensor = _Felt(sensor_core(tspec, sensor_seed=seed))
+        trace = run_loop(arm, sensor, _NoPredictor(), controller_core(tspec), tspec.max_frames)
+    finally:
+        arm.close()
+    return recorded_trial(spec, seed, config, tspec, trace, sensor.contacts)
+
+
+def recorded_trial(
+    spec: CollectionTrial,
+    seed: int,
+    config: CollectConfig,
+    tspec: TrialSpec,
+    trace: Trace,
+    contacts: list[ContactState] | None,
+) -> Trial:
+    """The labelled dataset trial of a collection trial's trace (frames, arm states and
+    commands by frame); `contacts`, the simulator's truth per frame, gives the sliding speed
+    and normal force (None on a real rig: NaN, and the sliding labels cannot be made)."""
+    n = len(trace.commands)
+    frames, arm = _by_seq(trace.frames, n, "frame"), _by_seq(trace.arm, n, "arm state")
+    raw = np.array([f.vector() for f in frames])
+    plan = tspec.collection
     meta = {
         "format_version": FORMAT_VERSION,
-        "source": "sim",
+        "source": "sim" if contacts is not None else "rig",
         "id": spec.id,
         "object": spec.object,
         "procedure": spec.procedure,
@@ -153,7 +189,7 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
         "rep": spec.rep,
         "split": spec.split,
         "seed": seed,
-        "trial_seed": tseed,
+        "trial_seed": tspec.seed,
         "labels": config.labels,
         "thresholds": {
             "p_thresh": config.p_thresh,
@@ -162,11 +198,24 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
         },
         "survey_speed": plan.survey_speed,
         "survey_angle": plan.survey_angle,
-        "rotations_deg": [float(r) for r in rolls],
+        "rotations_deg": list(plan.rotations_deg),
         "settle_frames": plan.settle_frames,
-        "reached_target": bool(procedure.reached_target),
+        "reached_target": any(c.mode == "survey" for c in trace.commands),
     }
+    truth = {}
+    if contacts is not None:
+        felt = _by_seq(contacts, n, "contact state")
+        truth = {
+            "slip_speed": np.array([frame_sliding_speed(np.asarray(c.normal_force),
+                                                        c.slip_velocity) for c in felt]),
+            "normal_force": np.array([float(np.mean(c.normal_force)) for c in felt]),
+        }  # fmt: skip
+    elif config.labels == "sliding":
+        raise DatasetError(f"trial {spec.id}: sliding labels need the simulator's sliding speed "
+                           "(arm/contact), which this rig does not publish; collect with "
+                           "labels = \"tangential\" (or \"paper\")")  # fmt: skip
     u16 = raw.round().astype(np.uint16)
+    rest = ProcedurePlan.rest_frames
     trial = Trial(
         meta=meta,
         electrodes=u16[:, X_ELECTRODES],
@@ -174,21 +223,23 @@ def collect_trial(spec: CollectionTrial, seed: int, config: CollectConfig) -> Tr
         pdc=u16[:, X_PDC],
         tdc=u16[:, X_TDC],
         tac=u16[:, X_TAC],
-        baseline=baseline,
-        tip_position=np.array(tips),
-        label=np.zeros(len(raw), np.int8),
-        slip_speed=np.array(slip_speed),
-        normal_force=np.array(normal_force),
-        tip_orientation=np.array(turns),
+        baseline=np.mean(raw[:rest] if len(raw) >= rest else raw, axis=0),  # the procedure's
+        tip_position=np.array([a.tip_position for a in arm]),
+        label=np.zeros(n, np.int8),
+        tip_orientation=np.array([a.tip_orientation for a in arm]),
+        **truth,
     )
     trial.label = trial_labels(trial, config.labels)
     return trial
 
 
-def _start_position(world: Any, offset: np.ndarray) -> np.ndarray:
-    """Tip cap centre above the object's top at a small random offset, gap below the cap."""
-    x, y = world.object_xy() + offset
-    return np.array([x, y, world.top_height(x, y) + TIP_RADIUS_M + APPROACH_GAP_M])
+def _by_seq(messages: list, n: int, what: str) -> list:
+    """Frames 0..n-1 of a stream, one message each (the newest of a seq), or DatasetError."""
+    by = {m.seq: m for m in messages}
+    missing = [k for k in range(n) if k not in by]
+    if missing:
+        raise DatasetError(f"{len(missing)} of {n} frames have no {what} (first: {missing[0]})")
+    return [by[k] for k in range(n)]
 
 
 def label_agreement(trial: Trial) -> dict[str, int]:
@@ -209,10 +260,28 @@ def label_agreement(trial: Trial) -> dict[str, int]:
     return counts
 
 
+def stack_trial(driver: StackDriver, spec: CollectionTrial, seed: int,
+                config: CollectConfig) -> Trial:  # fmt: skip
+    """One §3.2 trial through the services of a running stack (`slipguard collect --connect`):
+    the controller runs the procedure, the arm moves, the driver records the trial. On the
+    simulated stack the same seed gives the trial `collect_trial` gives in-process."""
+    from slipguard.stack.driver import TrialError
+
+    result = driver.run(collection_spec(spec, seed, config))
+    if result.end not in ("done", "max_frames"):
+        raise TrialError(f"collection trial {spec.id}: {result.end}")
+    contacts = driver.contacts or None  # none: a real rig, without the simulator's truth
+    return recorded_trial(spec, seed, config, driver.spec, driver.trace, contacts)
+
+
 def _collect_one(args: tuple[CollectionTrial, int, CollectConfig, str]) -> dict[str, Any]:
     """Worker: simulate, write atomically, return the manifest entry."""
     spec, seed, config, out = args
-    trial = collect_trial(spec, seed, config)
+    return _written(spec, collect_trial(spec, seed, config), out)
+
+
+def _written(spec: CollectionTrial, trial: Trial, out: str) -> dict[str, Any]:
+    """Write the trial atomically; its manifest entry."""
     rel = f"trials/{spec.id}.npz"
     sha = write_trial(Path(out) / rel, trial)
     return {
@@ -265,8 +334,10 @@ def collect(
     config: CollectConfig | None = None,
     workers: int | None = None,
     progress: bool = True,
+    driver: StackDriver | None = None,
 ) -> dict[str, Any]:
-    """Collect (or resume) a dataset in `out`; returns the manifest."""
+    """Collect (or resume) a dataset in `out`; returns the manifest. With `driver`, the trials
+    run one after another through the services of the stack it drives, not in-process."""
     out = Path(out)
     config = config or CollectConfig()
     specs = plan_trials(config, seed)
@@ -280,7 +351,7 @@ def collect(
                 done[e["id"]] = e
     manifest = {
         "format_version": FORMAT_VERSION,
-        "source": "sim",
+        "source": "sim" if driver is None else "stack",
         "seed": seed,
         "config": msgspec.to_builtins(config),
         "complete": False,
@@ -292,8 +363,13 @@ def collect(
     bar = tqdm(total=len(specs), initial=len(done), unit="trial", disable=not progress,
                desc="collect")  # fmt: skip
     jobs = [(s, seed, config, str(out)) for s in pending]
+    if driver is not None:
+        entries = (_written(s, stack_trial(driver, s, seed, config), str(out)) for s in pending)
+        manifest["stack"] = driver.keys.prefix  # the trials' own meta say "sim" or "rig"
+    else:
+        entries = _run_jobs(jobs, workers)
     try:
-        for entry in _run_jobs(jobs, workers):
+        for entry in entries:
             done[entry["id"]] = entry
             manifest["trials"] = list(done.values())
             write_manifest(out, manifest)

@@ -6,7 +6,9 @@ sensor, predictor and controller (each resets for the trial and replies), then t
 keeps every frame, prediction, command and arm state of the trial in `trace`: "bus" subscribes
 to the four streams (an independent observer: equality and real-time tests), "controller"
 asks the controller for its trace once the trial ended (one query instead of four
-subscriptions: campaigns).
+subscriptions: campaigns). With `contacts` it also keeps the arm's simulated contact states
+(`contacts`: the simulator's truth, which a collection labels by). A collection trial
+("collect") needs no model: its spec goes to the sensor, controller and arm only.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from slipguard.errors import UserError
 from slipguard.messages import (
     ArmState,
     BioTacFrame,
+    ContactState,
     MessageError,
     SensorBaseline,
     SlipPrediction,
@@ -38,6 +41,7 @@ from slipguard.messages import (
 )
 
 TRIAL_SERVICES = ("sensor", "predictor", "controller", "arm")  # reset order; the arm starts it
+COLLECT_SERVICES = ("sensor", "controller", "arm")  # a collection trial follows no model
 QUERY_TIMEOUT_S = 20.0  # the arm builds a pybullet world before it replies
 SETTLE_S = 2.0  # at most, after the result, for the trial's last messages to arrive
 RECORD = ("bus", "controller")  # where a recording driver takes the trace from
@@ -58,16 +62,19 @@ class StackDriver:
         *,
         record: str | None = None,
         watch: bool = False,
+        contacts: bool = False,
     ) -> None:
         """`watch`: a trial fails at once (TrialError) when one of its services leaves the bus
         (its liveliness token goes), instead of waiting out the timeout: a campaign hands the
-        trial to another stack."""
+        trial to another stack. `contacts`: keep the arm's contact states too (`contacts`)."""
         if record not in (None, *RECORD):
             raise ValueError(f"record must be one of {', '.join(RECORD)} or None, not {record!r}")
         self.session, self.keys, self.record = session, keys, record
+        self.watch_contacts = contacts
         self._results: queue.Queue[TrialResult] = queue.Queue()
         self._lock = threading.Lock()
         self.trace = Trace()
+        self.contacts: list[ContactState] = []  # of the last trial, with `contacts`
         self.spec: TrialSpec | None = None  # the last trial sent, with its attempt id
         streams: list[tuple[str, type, str]] = [(keys.trial_result(), TrialResult, "result")]
         if record == "bus":
@@ -78,17 +85,19 @@ class StackDriver:
                 (keys.arm_state(), ArmState, "arm"),
                 (keys.baseline(finger), SensorBaseline, "baseline"),
             ]
+        if contacts:
+            streams.append((keys.arm_contact(), ContactState, "contacts"))
         self._subs = [session.declare_subscriber(k, self._callback(t, f)) for k, t, f in streams]
         self._left: queue.Queue[str] = queue.Queue()  # services whose token went (watch)
         self.watch = watch
         if watch:
             self._subs.append(session.liveliness().declare_subscriber(keys.alive(), self._on_token))
 
-    def _missing(self) -> list[str]:
+    def _missing(self, services: tuple[str, ...]) -> list[str]:
         """The trial services whose liveliness token is not there now."""
         replies = self.session.liveliness().get(self.keys.alive(), timeout=QUERY_TIMEOUT_S)
         here = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
-        return [s for s in TRIAL_SERVICES if s not in here]
+        return [s for s in services if s not in here]
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -107,6 +116,8 @@ class StackDriver:
             with self._lock:
                 if field == "baseline":
                     self.trace.baseline = msg
+                elif field == "contacts":
+                    self.contacts.append(msg)
                 else:
                     getattr(self.trace, field).append(msg)
 
@@ -118,21 +129,21 @@ class StackDriver:
         spec = msgspec.structs.replace(spec, run=secrets.randbits(63))
         self.spec = spec
         with self._lock:
-            self.trace = Trace()
+            self.trace, self.contacts = Trace(), []
         while not self._results.empty():
             self._results.get_nowait()
         while not self._left.empty():
             self._left.get_nowait()
-        if self.watch and (gone := self._missing()):  # left between two trials
+        services = COLLECT_SERVICES if spec.scenario == "collect" else TRIAL_SERVICES
+        if self.watch and (gone := self._missing(services)):  # left between two trials
             raise TrialError(f"trial {spec.trial}: the {gone[0]} is not on the bus (no token)")
-        for service in TRIAL_SERVICES:
+        for service in services:
             self._start(service, spec)
         wait = timeout_s if timeout_s is not None else 30.0 + spec.max_frames * 0.05
         deadline = time.monotonic() + wait
         while True:
-            if not self._left.empty():
-                why = f"trial {spec.trial}: the {self._left.get()} left the bus (token gone)"
-                raise TrialError(why)
+            if not self._left.empty() and (gone := self._left.get()) in services:
+                raise TrialError(f"trial {spec.trial}: the {gone} left the bus (token gone)")
             try:
                 result = self._results.get(timeout=min(max(deadline - time.monotonic(), 0.01),
                                                        0.5))  # fmt: skip
@@ -148,7 +159,7 @@ class StackDriver:
             while True:
                 if self.record == "controller":
                     self._take(self.fetch_trace())
-                if self._complete(result.frames, spec.model) or time.monotonic() > settle:
+                if self._complete(result.frames, spec) or time.monotonic() > settle:
                     break
                 time.sleep(0.005)
         with self._lock:
@@ -179,17 +190,21 @@ class StackDriver:
         with self._lock:
             self.trace = trace
 
-    def _complete(self, frames: int, model: str) -> bool:
-        """Every frame's arm state, BioTac frame and command recorded, and the followed
-        model's prediction for the last frame if its command answered one."""
+    def _complete(self, frames: int, spec: TrialSpec) -> bool:
+        """Every frame's arm state, BioTac frame and command recorded (and contact state, if
+        kept), and the followed model's prediction for the last frame if its command answered
+        one."""
+        model = spec.model
         with self._lock:
             t = self.trace
             if len(t.arm) < frames or len(t.frames) < frames or len(t.commands) < frames:
                 return False
+            if self.watch_contacts and self.contacts and len(self.contacts) < frames:
+                return False
             last = next((c for c in t.commands if c.seq == frames - 1), None)  # the answer
             if last is None:
                 return False
-            if last.mode in ("idle", "safe"):  # answered without a prediction
+            if last.mode in ("idle", "safe") or spec.scenario == "collect":  # no prediction
                 return True
             return any(p.seq == frames - 1 and (not model or p.model == model)
                        for p in reversed(t.predictions))  # fmt: skip

@@ -16,7 +16,8 @@ from slipguard.arm.core import ScenarioCore
 from slipguard.arm.factory import arm_core, trial_end, trial_result
 from slipguard.constants import FRAME_DT
 from slipguard.controller.factory import controller_core
-from slipguard.controller.stabilize import Stabilizer, idle_command
+from slipguard.controller.procedures import CollectionCore
+from slipguard.controller.stabilize import Stabilizer
 from slipguard.data.trace import Trace
 from slipguard.messages import BioTacFrame, SensorBaseline, SlipPrediction, TrialSpec
 from slipguard.sensor.core import SimSensorCore
@@ -33,7 +34,7 @@ def run_loop(
     arm: ScenarioCore,
     sensor: SimSensorCore,
     predictor: PredictorLike,
-    controller: Stabilizer,
+    controller: Stabilizer | CollectionCore,
     max_frames: int,
     end_on_drop: bool = False,
 ) -> Trace:
@@ -56,7 +57,7 @@ def run_loop(
             for pred in predictor.on_frame(msg):
                 trace.predictions.append(pred)
                 cmd = controller.on_prediction(pred, now_ns=int(seq * FRAME_DT * 1e9)) or cmd
-        cmd = cmd or idle_command(seq, contact.stamp_ns)
+        cmd = cmd or controller.unanswered(seq, contact.stamp_ns)
         trace.commands.append(cmd)
         if cmd.mode == "done" or (end_on_drop and arm.dropped) or seq + 1 >= max_frames:
             break  # the arm service decides before stepping too: no step after the last

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -151,3 +152,38 @@ def test_a_random_settle_moves_the_slip_onset_after_the_press():
                                                                sorted(approaches)])  # fmt: skip
     assert np.all(np.diff(lengths) > 0)  # a longer settle, a longer static approach
     assert np.ptp(lengths - settles) <= 3  # the approach is the settle plus the press's tail
+
+
+def test_a_rig_without_the_simulators_truth_records_nan_and_refuses_sliding_labels():
+    from slipguard.arm.factory import arm_core
+    from slipguard.controller.factory import controller_core
+    from slipguard.data.dataset import DatasetError
+    from slipguard.experiments.collect import (
+        _NoPredictor,
+        collection_spec,
+        plan_trials,
+        recorded_trial,
+    )
+    from slipguard.sensor.factory import sensor_core
+    from slipguard.stack.runner import run_loop
+
+    config = CollectConfig(objects=["box"], target_pdc=[50.0], repetitions=1,
+                           procedures=["slip"], labels="tangential")  # fmt: skip
+    (spec,) = plan_trials(config, seed=0)
+    tspec = collection_spec(spec, 0, config)
+    arm = arm_core(tspec)
+    try:
+        trace = run_loop(arm, sensor_core(tspec), _NoPredictor(), controller_core(tspec),
+                         tspec.max_frames)  # fmt: skip
+    finally:
+        arm.close()
+    trial = recorded_trial(spec, 0, config, tspec, trace, contacts=None)
+    assert trial.meta["source"] == "rig" and trial.meta["reached_target"]
+    assert np.isnan(trial.slip_speed).all() and np.isnan(trial.normal_force).all()
+    assert (trial.label == 1).sum() > 10  # the survey moved in the contact plane
+    sliding = msgspec.structs.replace(config, labels="sliding")
+    with pytest.raises(DatasetError, match="sliding labels need the simulator's sliding speed"):
+        recorded_trial(spec, 0, sliding, tspec, trace, contacts=None)
+    with pytest.raises(DatasetError, match="have no arm state"):
+        short = type(trace)(frames=trace.frames, arm=trace.arm[:-1], commands=trace.commands)
+        recorded_trial(spec, 0, config, tspec, short, contacts=None)
