@@ -27,8 +27,9 @@ from slipguard.predictor.core import PredictorCore
 from slipguard.predictor.runtime import load_registry
 import slipguard.sensor.service, slipguard.predictor.service, slipguard.controller.service
 import slipguard.ros2.service, slipguard.arm.real_service, slipguard.sensor.lab_recordings
+import slipguard.experiments.collect  # `collect --connect` runs on a stack: no pybullet here
 for command in ("sensor", "predictor", "controller", "arm", "ros2-bridge", "status", "echo",
-                "models", "up", "import-real", "record", "secure"):
+                "models", "up", "import-real", "record", "secure", "collect"):
     cli.build_parser([command])  # imports the command's module, defines its options
 core = PredictorCore(load_registry(Path(sys.argv[1])))
 core.on_baseline(SensorBaseline(stamp_ns=0, values=[2000.0] * 44, frames=20))
@@ -55,7 +56,7 @@ def test_the_serving_services_need_none_of_the_sim_train_and_data_extras(quick_r
 def test_a_command_that_needs_an_extra_names_it_in_one_line():
     code = BLOCKED + "from slipguard.cli import main; sys.exit(main(sys.argv[1:]))"
     for argv, extra in ((["train", "--help"], "train"), (["demo"], "sim"), (["arm"], "sim"),
-                        (["collect", "--help"], "sim")):  # fmt: skip
+                        (["collect", "--out", "unwritten"], "sim")):  # fmt: skip
         done = run(code, *argv)
         lines = done.stderr.strip().splitlines()
         assert done.returncode == 2, (argv, done.stderr[-2000:])

@@ -77,7 +77,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 # the optional extras (slipguard.extras) a command needs beyond the core install
 COMMAND_EXTRAS: dict[str, tuple[str, ...]] = {
-    "collect": ("sim",), "realism": ("sim", "train", "data"), "train": ("train",),
+    "realism": ("sim", "train", "data"), "train": ("train",),  # collect: in-process only
     "evaluate": ("train", "data"), "bench": ("sim", "train"), "demo": ("sim", "train"),
     "experiment": ("sim", "train", "data"), "report": ("data",),
 }  # fmt: skip

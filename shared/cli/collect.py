@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from slipguard.config.files import ConfigError
+from slipguard.extras import need_extra
 from slipguard.tools.bus import add_tool_bus, tool_prefix, tool_session
 
 
@@ -49,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     if args.connect:
         manifest = _collect_on_stack(args, config)
     else:
+        need_extra("sim", "slipguard collect (in-process; --connect runs on a stack)")
         manifest = collect(args.out, seed=args.seed, config=config, workers=args.workers)
     elapsed = time.perf_counter() - start
     print(summary_table(manifest))
