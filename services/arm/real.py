@@ -9,8 +9,8 @@ clock: a command older than `fresh_ms` is not used, the arm decelerates to zero 
 acceleration limit (never an instant stop order to a robot that is moving), and with no
 command taken for `lost_s` the trial is aborted with the reason. So is a pose older than
 `fresh_ms` (the workspace cannot be kept without it: brake), and one lost for `lost_s` ends
-the trial. After a trial the arm brakes to zero, then idles at zero. Only the linear part is
-ramped: the angular speed is capped, not its change. Pure: the shell passes time.
+the trial. After a trial the arm brakes to zero, then idles at zero; the angular part is
+ramped like the linear part. Pure: the shell passes time.
 """
 
 from __future__ import annotations
@@ -101,7 +101,7 @@ class RealArmCore:
             return VelocityCommand(seq=0, stamp_ns=wall_ns, linear=[0.0] * 3, mode="idle")
         tip = m.start if self.pose is None else np.asarray(self.pose.tip_position, float)
         v, w = m(np.zeros(3), np.zeros(3), tip)
-        return VelocityCommand(seq=0, stamp_ns=wall_ns, linear=v.tolist(), angular=[0.0] * 3,
+        return VelocityCommand(seq=0, stamp_ns=wall_ns, linear=v.tolist(), angular=w.tolist(),
                                mode="braking")  # fmt: skip
 
     def end(self, now_ns: int) -> str | None:

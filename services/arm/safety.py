@@ -6,7 +6,8 @@ Two pure parts, no I/O, no clock (the arm service and the in-process runner shar
   2^62 kept as "the newest" would take the arm over for the rest of a trial) or long expired
   is refused, and the reason counted. A late "done" or "safe" (hold still) is still taken.
 - `MotionLimits`: what any taken command may do. The commanded twist is clipped to a speed
-  and an angular speed, its change per frame to an acceleration, and motion that would leave
+  and an angular speed, its change per frame to an acceleration and an angular acceleration
+  (so a real arm is never told to spin up or stop turning at once), and motion that would leave
   the trial's workspace (a sphere around the tip's position at the trial's start) is cut at
   the border, after the acceleration limit (a hard stop there, as at the press limit).
   Non-finite commands become zero velocity.
@@ -14,8 +15,10 @@ Two pure parts, no I/O, no clock (the arm service and the in-process runner shar
 The speed limit is ISO 10218-1's reduced speed for collaborative operation (250 mm/s at the
 tool centre point); the acceleration limit (20 m/s^2: 0.2 m/s per frame) is above any step the
 §3.6 exit or the eq. (11) response commands (the exit's three Gaussians pass 0.2 m/s in under
-1% of draws), so it cuts only commands no trial sends. The press limit, a force, is applied
-last (`ScenarioCore.press_limited`): no other limit can make the arm press harder.
+1% of draws), so it cuts only commands no trial sends; no controller here turns the tip, and
+the angular acceleration limit (10 rad/s^2) takes the angular speed limit's 1 rad/s in 0.1 s,
+a ramp of ten frames. The press limit, a force, is applied last (`ScenarioCore.press_limited`):
+no other limit can make the arm press harder.
 """
 
 from __future__ import annotations
@@ -38,12 +41,14 @@ class SafetyLimits:
     max_speed_m_s: float = ISO_10218_REDUCED_SPEED_M_S
     max_accel_m_s2: float = 20.0
     max_angular_rad_s: float = 1.0
+    max_angular_accel_rad_s2: float = 10.0
     workspace_radius_m: float = 0.5  # around the tip's position at the trial's start
     command_expiry_frames: int = 5  # a command older than this many frames is not used
 
     def __post_init__(self) -> None:
         values = (self.max_press_force_n, self.max_speed_m_s, self.max_accel_m_s2,
-                  self.max_angular_rad_s, self.workspace_radius_m)  # fmt: skip
+                  self.max_angular_rad_s, self.max_angular_accel_rad_s2,
+                  self.workspace_radius_m)  # fmt: skip
         if not all(np.isfinite(v) and v > 0 for v in values) or self.command_expiry_frames < 0:
             raise ValueError(f"safety limits must be positive (expiry >= 0): {self}")
 
@@ -58,6 +63,7 @@ def safety_limits(config: ArmConfig) -> SafetyLimits:
         max_speed_m_s=config.max_speed_m_s,
         max_accel_m_s2=config.max_accel_m_s2,
         max_angular_rad_s=config.max_angular_rad_s,
+        max_angular_accel_rad_s2=config.max_angular_accel_rad_s2,
         workspace_radius_m=config.workspace_radius_m,
         command_expiry_frames=config.hold_frames,
     )
@@ -103,9 +109,8 @@ class MotionLimits:
         v, w = self._bounded(v), self._bounded(w)
         v = self._norm_capped(v, lim.max_speed_m_s, "speed")
         w = self._norm_capped(w, lim.max_angular_rad_s, "angular_speed")
-        step, dv = lim.max_accel_m_s2 * FRAME_DT, v - self.twist[:3]
-        if np.linalg.norm(dv) > step:
-            v = self.twist[:3] + self._norm_capped(dv, step, "acceleration")
+        v = self._ramped(v, self.twist[:3], lim.max_accel_m_s2, "acceleration")
+        w = self._ramped(w, self.twist[3:], lim.max_angular_accel_rad_s2, "angular_acceleration")
         v = self._in_workspace(v, np.asarray(tip, float))  # hard, as the press limit: no braking
         if last is not None:
             v = last(v)
@@ -126,6 +131,14 @@ class MotionLimits:
     def _bounded(x: np.ndarray) -> np.ndarray:
         """Components within +-1 km/s (any real command is far below): the norm stays finite."""
         return np.clip(x, -1e3, 1e3)
+
+    def _ramped(self, x: np.ndarray, last: np.ndarray, accel: float, what: str) -> np.ndarray:
+        """`x` whose change from `last` is at most `accel` per second over one frame (a step
+        within rounding of the limit reaches `x`: a ramp ends on its target, not 1e-17 off)."""
+        step, dx = accel * FRAME_DT, x - last
+        if np.linalg.norm(dx) <= step * (1 + 1e-9):
+            return x
+        return last + self._norm_capped(dx, step, what)
 
     def _norm_capped(self, x: np.ndarray, cap: float, what: str) -> np.ndarray:
         n = float(np.linalg.norm(x))

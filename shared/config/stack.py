@@ -121,6 +121,7 @@ class ArmConfig(_Section, frozen=True, kw_only=True):
     max_speed_m_s: Annotated[float, Meta(gt=0.0)] = 0.25  # ISO 10218-1 reduced speed
     max_accel_m_s2: Annotated[float, Meta(gt=0.0)] = 20.0
     max_angular_rad_s: Annotated[float, Meta(gt=0.0)] = 1.0
+    max_angular_accel_rad_s2: Annotated[float, Meta(gt=0.0)] = 10.0
     workspace_radius_m: Annotated[float, Meta(gt=0.0)] = 0.5  # around the trial's start
     command_timeout_s: Annotated[float, Meta(gt=0.0)] = 5.0  # lockstep: abort the trial after
     # real time: a command is used for at most this many frames after its own (then zero

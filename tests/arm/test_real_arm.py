@@ -126,3 +126,22 @@ def test_after_a_trial_the_arm_brakes_to_zero_then_idles_stamped_with_the_wall_c
     assert [r.mode for r in ramp] == ["braking", "braking", "idle"]
     assert [r.linear[0] for r in ramp] == pytest.approx([0.05, 0.0, 0.0])
     assert ramp[0].stamp_ns == 1_700_000_000 * 10**9  # epoch time for ROS 2, not monotonic
+
+
+def test_a_turning_arm_is_spun_up_and_braked_within_the_angular_acceleration():
+    core = started()
+    step = LIMITS.max_angular_accel_rad_s2 * 0.01  # rad/s per 10 ms frame
+    spins = []
+    for k in range(12):
+        turn = VelocityCommand(seq=k, stamp_ns=0, linear=[0.0] * 3, angular=[0.0, 0.0, 3.0],
+                               mode="stabilize", run=7)  # fmt: skip
+        core.on_command(turn, k * 10 * MS)
+        core.on_pose(pose(), k * 10 * MS)
+        spins.append(core.tick(k * 10 * MS, 0)[0].angular[2])
+    assert spins[:10] == pytest.approx(step * np.arange(1, 11))  # a ramp, not 3 rad/s at once
+    assert spins[-1] == pytest.approx(LIMITS.max_angular_rad_s)
+    core.finish("done")
+    brake = [core.tick(200 * MS + k * 10 * MS, 0)[0] for k in range(11)]
+    assert [b.angular[2] for b in brake[:10]] == pytest.approx(1.0 - step * np.arange(1, 11),
+                                                              abs=1e-12)  # fmt: skip
+    assert brake[-1].mode == "idle" and brake[-1].angular == [0.0, 0.0, 0.0]

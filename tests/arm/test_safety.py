@@ -36,13 +36,16 @@ def cmd(seq: int, v: list[float], *, run: int = 0, mode: str = "track") -> Veloc
                 min_size=1, max_size=30))  # fmt: skip
 def test_whatever_is_commanded_the_allowed_twist_keeps_every_limit(frames):
     limits = MotionLimits(np.zeros(3), LIMITS)
-    before, cut_before = np.zeros(3), 0
+    before, before_w, cut_before = np.zeros(3), np.zeros(3), 0
     for v, w, tip in frames:
         tip = np.asarray(tip)
         out_v, out_w = limits(np.asarray(v), np.asarray(w), tip)
         assert np.all(np.isfinite(out_v)) and np.all(np.isfinite(out_w))
         assert np.linalg.norm(out_v) <= LIMITS.max_speed_m_s + EPS
         assert np.linalg.norm(out_w) <= LIMITS.max_angular_rad_s + EPS
+        turn = np.linalg.norm(out_w - before_w)
+        assert turn <= LIMITS.max_angular_accel_rad_s2 * FRAME_DT + EPS
+        before_w = out_w
         walled = limits.cut.get("workspace", 0) > cut_before  # the border stops hard
         cut_before = limits.cut.get("workspace", 0)
         assert walled or np.linalg.norm(out_v - before) <= LIMITS.max_accel_m_s2 * FRAME_DT + EPS
@@ -185,3 +188,16 @@ def test_with_no_command_taken_the_arm_stops_and_aborts_the_trial_with_a_reason(
         assert len(speeds) > 10 and max(speeds[-5:]) < 1e-3  # standing still before the abort
     finally:
         arm.close()
+
+
+def test_the_angular_speed_ramps_up_and_down_within_the_angular_acceleration():
+    limits = MotionLimits(np.zeros(3), LIMITS)
+    step = LIMITS.max_angular_accel_rad_s2 * FRAME_DT
+    spins = [limits(np.zeros(3), np.array([0.0, 0.0, 5.0]), np.zeros(3))[1][2] for _ in range(15)]
+    np.testing.assert_allclose(spins[:10], step * np.arange(1, 11))  # 0.1 rad/s more a frame
+    assert spins[-1] == pytest.approx(LIMITS.max_angular_rad_s)  # then held at the cap
+    stops = [limits(np.zeros(3), np.zeros(3), np.zeros(3))[1][2] for _ in range(12)]
+    np.testing.assert_allclose(stops[:10], LIMITS.max_angular_rad_s - step * np.arange(1, 11),
+                               atol=1e-12)  # fmt: skip
+    # cut on 9 frames each way: the tenth step is the limit itself, taken as commanded
+    assert limits.cut["angular_acceleration"] == 18 and limits.cut["angular_speed"] == 15
