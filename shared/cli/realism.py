@@ -43,7 +43,8 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--train-dataset",
         type=Path,
-        help="sim-to-real: the simulated dataset the models learn from (default: --dataset)",
+        help="sim-to-real: the simulated dataset the models learn from (default: a collection "
+        "at the loads the served models of the demo and the campaigns learn, 20-430 counts)",
     )
     p.add_argument("--real", type=Path, help="real recordings (default: ../shared/data/real)")
     p.add_argument("--out", type=Path, default=Path("runs/realism"), help="report directory")
@@ -81,26 +82,34 @@ def _baseline(args: argparse.Namespace) -> Path | None:
     return path
 
 
-def _sim_to_real(args: argparse.Namespace, real: list) -> str:
+def _sim_to_real(args: argparse.Namespace, real: list, tmp: Path) -> str:
     """The sim-to-real section (and sim_to_real.json in the report directory)."""
     import json
 
+    from slipguard.config.files import SIM_TO_REAL_COLLECT
+    from slipguard.data.dataset import read_manifest
     from slipguard.errors import UserError
     from slipguard.experiments import sim_to_real as s2r
+    from slipguard.experiments.collect import collect
     from slipguard.predictor.runtime import load_registry
     from slipguard.sensor.realism import json_safe
 
+    loads = None
     if args.models is not None:
         models = load_registry(args.models)
         if not models:
             raise UserError(f"--models {args.models}: no models in that registry")
     else:
-        train = args.train_dataset or args.dataset
+        train = args.train_dataset
+        if train is None:  # what the served models learn from, collected for this report
+            train = tmp / "sim-to-real-collect"
+            collect(train, config=SIM_TO_REAL_COLLECT)
+        loads = read_manifest(train).get("config", {}).get("target_pdc")
         models = s2r.train_models(train, seed=args.seed, n_jobs=args.n_jobs)
     scores = s2r.score_files(models, real)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "sim_to_real.json").write_text(json.dumps(json_safe(s2r.payload(scores)), indent=1))
-    return s2r.sim_to_real_markdown(models, scores)
+    return s2r.sim_to_real_markdown(models, scores, loads)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -123,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         real = import_real(args.real or real_data_dir())
         sources = sorted({str(t.meta.get("source")) for t in real})
         baselines = None if baseline is None else load_baselines(baseline, sources)
-        appendix = _sim_to_real(args, real) if args.sim_to_real else ""
+        appendix = _sim_to_real(args, real, Path(tmp)) if args.sim_to_real else ""
         report = write_report(sim, real, args.out, baselines, str(baseline), appendix)
     print(report.read_text())
     print(f"\nreport: {report}")

@@ -68,6 +68,10 @@ QUICK_COLLECT = CollectConfig(
 DEMO_COLLECT = CollectConfig(
     objects=["ball", "box", "tape"], target_pdc=list(STABILIZATION_TARGET_PDC), repetitions=2
 )  # `slipguard demo`: the quick objects at the loads the campaigns train on (84 trials)
+SIM_TO_REAL_COLLECT = CollectConfig(
+    target_pdc=list(STABILIZATION_TARGET_PDC), repetitions=2
+)  # `slipguard realism`'s sim-to-real models: every object at the loads the served models of
+# the demo and the campaigns learn (196 trials), so the check judges what the product serves
 REALISM_COLLECT = CollectConfig(
     objects=["ball", "box", "tape"], target_pdc=[35.0, 150.0], repetitions=2
 )  # `slipguard realism`: at the loads of the real sources (slide CSVs ~34, Penn ~150 counts)

@@ -241,7 +241,7 @@ def target_lines(penn: Sequence[FileScore], models: Sequence[str]) -> list[str]:
     ]
 
 
-def _dataset_note(models: Sequence[SlipModel]) -> str:
+def _dataset_note(models: Sequence[SlipModel], loads: Sequence[float] | None) -> str:
     card = models[0].card.training
     where = Path(card.dataset.path).name  # a name, not a machine's (temporary) path
     few = card.dataset.n_trials < FEW_TRIALS
@@ -253,20 +253,24 @@ def _dataset_note(models: Sequence[SlipModel]) -> str:
         if few
         else ""
     )
-    return (f"Models trained on {card.dataset.n_trials} simulated trials (dataset {where}, "
+    at = "" if not loads else f" at {', '.join(f'{x:g}' for x in loads)} tared counts"
+    return (f"Models trained on {card.dataset.n_trials} simulated trials{at} (dataset {where}, "
             f"strategy {card.strategy}, seed {card.seed}).{caveat}")  # fmt: skip
 
 
-def sim_to_real_markdown(models: Sequence[SlipModel], scores: Sequence[FileScore]) -> str:
-    """The report section: targets, the summary per model and source, and one table per source."""
+def sim_to_real_markdown(
+    models: Sequence[SlipModel], scores: Sequence[FileScore], loads: Sequence[float] | None = None
+) -> str:
+    """The report section: targets, the summary per model and source, and one table per source;
+    `loads`, the training collection's target pressures, named in its first line."""
     names = [m.name for m in models]
     by_source: dict[str, list[FileScore]] = {}
     for s in scores:
         by_source.setdefault(s.source, []).append(s)
     parts = [
         "## Sim-to-real check\n",
-        f"{_dataset_note(models)} FA: share of held frames called slip (false alarms); hits: "
-        "share of sliding frames called slip. Penn phases are found from the signals "
+        f"{_dataset_note(models, loads)} FA: share of held frames called slip (false alarms); "
+        "hits: share of sliding frames called slip. Penn phases are found from the signals "
         "(`penn_phases`); slide CSV frames by the velocity rule. A horizon-tau model is judged "
         "on frame t when frame t + tau lies in the phase.\n",
         f"Targets for the default simulated-data detector ({DETECTOR}) on the Penn recordings:\n",

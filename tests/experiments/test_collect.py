@@ -110,10 +110,11 @@ def test_cli_help_explains():
 
 
 def test_realism_report_on_simulated_and_real(dataset, tmp_path, real_root):
-    result = run_cli("realism", "--dataset", str(dataset), "--real", str(real_root),
-                     "--out", str(tmp_path / "r"))  # fmt: skip
+    result = run_cli("realism", "--dataset", str(dataset), "--train-dataset", str(dataset),
+                     "--real", str(real_root), "--out", str(tmp_path / "r"))  # fmt: skip
     assert result.returncode == 0, result.stderr
     text = (tmp_path / "r" / "realism.md").read_text()
+    assert "simulated trials at 50 tared counts (dataset" in text  # the training loads named
     assert "pac_rest_frame_std" in text and "| sim" in text.replace("sim median", "| sim")
     for png in ("traces_sim.png", "compare_penn-haptics.png", "compare_biotac-slide.png"):
         assert (tmp_path / "r" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
