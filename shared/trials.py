@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from slipguard.constants import EXIT_LATERAL_STD, EXIT_NORMAL_MEAN, EXIT_NORMAL_STD
+from slipguard.constants import EXIT_LATERAL_STD, EXIT_NORMAL_MEAN, EXIT_NORMAL_STD, FRAME_HZ
 from slipguard.messages import TrialSpec
 
 WALL_EXIT = np.array([-1.0, 0.0, 0.0])  # away from the wall's face (scene.WALL_X, normal -x)
-SCENARIOS = ("plane", "partner", "collect")
+SCENARIOS = ("plane", "partner", "collect", "continuous")
 
 
 def check_scenario(spec: TrialSpec) -> TrialSpec:
@@ -62,3 +62,15 @@ def partner_trial(trial: int, object: str, model: str, seed: int, **settings: fl
         exit_velocity=[0.0, 0.0, 0.0],
         **settings,
     )
+
+
+def continuous_trial(object: str, model: str, seed: int, seconds: float, **settings: float
+                     ) -> TrialSpec:  # fmt: skip
+    """A rig running all day: the controller stabilizes whenever slip is predicted in contact,
+    with no exit and no end of its own; the arm ends it after `seconds` (or when stopped). On
+    the simulated rig a partner moves the object against the finger (§3.7's scene). An object
+    that fell ends it ("dropped")."""
+    settings = {"end_on_drop": True, **settings}
+    return TrialSpec(trial=0, scenario="continuous", object=object, seed=seed, model=model,
+                     exit_velocity=[0.0, 0.0, 0.0], max_frames=max(1, round(seconds * FRAME_HZ)),
+                     **settings)  # fmt: skip

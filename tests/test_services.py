@@ -10,10 +10,17 @@ import numpy as np
 import pytest
 
 from slipguard.config.stack import StackConfig
-from slipguard.controller.service import ControllerService
-from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPrediction, TrialResult
+from slipguard.controller.service import TRACE_WINDOW, ControllerService
+from slipguard.messages import (
+    ArmState,
+    BioTacFrame,
+    SensorBaseline,
+    SlipPrediction,
+    TrialResult,
+    TrialSpec,
+)
 from slipguard.testing.fake_shell import FakeShell
-from slipguard.trials import plane_trial
+from slipguard.trials import continuous_trial, plane_trial
 
 FINGER = "index"
 MODEL = "delta-forest-t10-S2"
@@ -44,12 +51,12 @@ def pred(seq: int) -> SlipPrediction:
 class Controller:
     """A ControllerService on a fake shell, in a trial of `frames` frames, baseline known."""
 
-    def __init__(self, clock: str, frames: int = 50) -> None:
+    def __init__(self, clock: str, frames: int = 50, spec: TrialSpec | None = None) -> None:
         self.shell = FakeShell()
         self.service = ControllerService(self.shell, StackConfig(clock=clock))
         k = self.shell.keys
         self.key_cmd = k.cmd(FINGER)
-        self.spec = plane_trial(0, "box", MODEL, seed=0, max_frames=frames)
+        self.spec = spec or plane_trial(0, "box", MODEL, seed=0, max_frames=frames)
         self.shell.ask(k.trial("controller"), self.spec)
         self.shell.deliver(k.baseline(FINGER), SensorBaseline(stamp_ns=0, values=BASE.tolist(),
                                                               frames=20))  # fmt: skip
@@ -153,6 +160,19 @@ def test_frames_the_arm_ended_the_trial_before_are_counted_superseded():
         trial=result[0], object="box", model=MODEL, frames=6, dropped=False, end="max_frames",
         pinned_force=0.0, run=result[1]))  # fmt: skip
     assert c.service.ctl is None and c.superseded() == 2  # frames 4 and 5 never answered
+
+
+def test_a_continuous_run_keeps_a_window_of_its_trace_not_the_whole_day():
+    c = Controller("lockstep", spec=continuous_trial("box", MODEL, seed=0, seconds=3600.0))
+    last = 2 * TRACE_WINDOW + 10
+    for seq in range(last + 1):
+        c.give(seq)
+    assert [s for s, _ in c.answered()] == list(range(last + 1))  # every frame answered
+    trace = c.shell.ask(c.shell.keys.trace())
+    for kept in (trace.frames, trace.arm, trace.predictions, trace.commands):
+        seqs = [m.seq for m in kept]
+        assert seqs == list(range(last - len(seqs) + 1, last + 1))  # the newest, contiguous
+        assert TRACE_WINDOW <= len(seqs) <= 2 * TRACE_WINDOW
 
 
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])

@@ -9,6 +9,7 @@ random rotations; every command steps one frame from frame 0 on.
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +57,8 @@ class ScenarioCore:
     def __init__(self, limits: SafetyLimits = DEFAULT_LIMITS) -> None:
         self.limits = limits
         self.motion: MotionLimits | None = None  # set at start(), around the start position
-        self.sliding_speeds: list[float] = []  # per frame stepped (m/s, the skin over objects)
+        self.sliding_speeds = array("d")  # per frame stepped (m/s, the skin over objects): 8 B
+        # a frame, so a continuous run of a day keeps ~70 MB
 
     def close(self) -> None:
         self.world.close()

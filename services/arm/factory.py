@@ -24,7 +24,7 @@ def arm_core(spec: TrialSpec, limits: SafetyLimits = DEFAULT_LIMITS) -> Scenario
     """The arm's scenario core for `spec` (pybullet world; close() it when done), moving
     within `limits` whatever it is commanded."""
     check_spec(spec)
-    if spec.scenario == "partner":
+    if spec.scenario in ("partner", "continuous"):  # continuous: a partner moves the object
         from slipguard.arm.partner import PartnerArmCore, PartnerScenario
 
         scenario = PartnerScenario(

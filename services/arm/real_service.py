@@ -37,6 +37,7 @@ class RealArmService:
                         latest=True)  # fmt: skip
         shell.subscribe(keys.bridge_arm_state(), ArmState, self.on_pose, latest=True)
         shell.queryable(keys.trial("arm"), self.on_trial)
+        shell.queryable(keys.stop(), self.on_stop)
         shell.every(FRAME_DT, self.on_tick, "arm/tick")
         shell.state.update(backend="ros2", trial="-")
 
@@ -49,6 +50,14 @@ class RealArmService:
         self.shell.state.update(trial=str(spec.trial))
         log.info("trial %d on the real arm, model %s", spec.trial, spec.model)
         return spec
+
+    def on_stop(self, _req: QueryRequest) -> str:
+        """End the running trial now (the arm brakes to zero): an operator's stop."""
+        if self.core.trial is None:
+            return "no trial running"
+        trial = self.core.trial.spec.trial
+        self.finish("stopped")
+        return f"trial {trial} stopped"
 
     def on_pose(self, state: ArmState) -> None:
         self.core.on_pose(state, time.monotonic_ns())

@@ -16,13 +16,15 @@ one it waits on, and moves within its own limits (safety.py, from the [arm] conf
 commands are counted `refused` on the command key (the last reason in the health state), the
 frames a limit cut `limited`.
 It publishes a TrialResult (dropped or not) on `<prefix>/arm/result` when the controller's
-command says "done", at `max_frames`, or when it aborts (no command within the timeout).
+command says "done", at `max_frames`, when it aborts (no command within the timeout), or when
+it is stopped (a query on `<prefix>/arm/stop`: the end of a continuous run).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from array import array
 
 import msgspec
 import numpy as np
@@ -65,7 +67,7 @@ class ArmService:
         self.waiting_since = 0.0
         self.taken_at = 0.0  # real time: when a command was last taken (monotonic s)
         self.t0 = 0.0
-        self.latency_ns: list[int] = []  # real time, this trial: frame stamp -> command received
+        self.latency_ns = array("q")  # real time, this trial: frame stamp -> command received
         # lockstep: every command steps a frame; real time: only the newest command matters
         shell.subscribe(
             self.key_cmd,
@@ -75,6 +77,7 @@ class ArmService:
             latest=self.realtime,
         )
         shell.queryable(keys.trial("arm"), self.on_trial)
+        shell.queryable(keys.stop(), self.on_stop)
         self.clock = shell.every(FRAME_DT if self.realtime else 0.25, self.on_tick, "arm/tick")
         shell.state.update(trial="-", frame="-")
 
@@ -89,7 +92,7 @@ class ArmService:
         core = arm_core(spec, self.limits)
         self.core, self.spec, self.latest = core, spec, None
         self.gate = CommandGate(spec.run, self.limits)
-        self.latency_ns = []
+        self.latency_ns = array("q")
         self.shell.state.update(trial=str(spec.trial), object=spec.object, model=spec.model)
         log.info("trial %d: %s %s, model %s", spec.trial, spec.scenario, spec.object, spec.model)
         self.publish(*self.core.start())
@@ -97,6 +100,14 @@ class ArmService:
         if self.realtime:  # tick half a period after each due time, clear of both neighbours
             self.clock.due = self.t0 + 1.5 * FRAME_DT
         return spec
+
+    def on_stop(self, _req: QueryRequest) -> str:
+        """End the running trial now (an operator's stop of a continuous run)."""
+        if self.core is None:
+            return "no trial running"
+        trial = self.spec.trial
+        self.finish("stopped")
+        return f"trial {trial} stopped"
 
     def finish(self, end: str) -> None:
         """Publish how the trial ended and free the world."""

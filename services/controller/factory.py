@@ -24,6 +24,7 @@ def controller_core(spec: TrialSpec, **limits: float) -> Stabilizer | Collection
         no_slip_end_s=spec.no_slip_end_s,
         trial_max_s=spec.trial_max_s,
         settle_s=spec.settle_s,
+        continuous=spec.scenario == "continuous",
         **limits,
     )
     return Stabilizer(config, exit_velocity=np.asarray(spec.exit_velocity, float))

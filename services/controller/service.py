@@ -44,6 +44,7 @@ from slipguard.messages import (
 
 log = logging.getLogger("slipguard.controller")
 MAX_PUT_OFF = 64  # real time: inputs taken in at most before answering (a backlog's worth)
+TRACE_WINDOW = 3000  # frames: a continuous run's trace keeps its last 30-60 s, not the day
 
 
 @dataclass
@@ -119,9 +120,14 @@ class ControllerService:
         return self.trace.message(self.spec.trial, self.spec.run)
 
     def _keep(self, field: str, msg: ArmState | BioTacFrame | SlipPrediction) -> None:
-        """Add a message of the trial to its trace (none beyond its last possible frame)."""
-        if self.spec is not None and msg.seq < self.spec.max_frames:
-            getattr(self.trace, field).append(msg)
+        """Add a message of the trial to its trace (none beyond its last possible frame); a
+        continuous run keeps the last TRACE_WINDOW frames or more, up to twice that."""
+        spec = self.spec
+        if spec is None or msg.seq >= spec.max_frames:
+            return
+        getattr(self.trace, field).append(msg)
+        if spec.scenario == "continuous" and field == "frames" and msg.seq % TRACE_WINDOW == 0:
+            self.trace.drop_before(msg.seq - TRACE_WINDOW)
 
     def on_result(self, result: TrialResult) -> None:
         """The arm ended the trial (max_frames, abort): stop following it (no watchdog)."""
@@ -276,6 +282,8 @@ class ControllerService:
         else:
             cmd = ctl.unanswered(seq, frame.stamp_ns)
         self.publish(cmd)
+        if isinstance(ctl, Stabilizer):
+            self.shell.state["stabilizations"] = str(ctl.stabilizations)
         if cmd.mode == "done":
             log.info("trial %d done at frame %d", self.spec.trial, seq)
             self.ctl = None

@@ -11,6 +11,10 @@ prediction stream or a lost predictor puts it in the stated safe mode (hold stil
 predictions return. Those times count the frames the law judged, not seq: a gap (the
 controller paused past the lease, safe mode, a stall) counts at most MAX_JUDGED_GAP frames, so
 time nobody watched is never taken for time without slip.
+
+Continuous (`continuous`, a rig that runs all day): no exit and no end. In contact the finger
+holds still ("hold") until slip is predicted, stabilizes by eq. (11) while it is, and after
+`no_slip_end_s` without slip holds again; contact lost ends an episode ("waiting").
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from slipguard.messages import ArmState, BioTacFrame, SensorBaseline, SlipPredic
 from slipguard.messages import VelocityCommand as Cmd
 from slipguard.tactile.normal import contact_normal
 
-MODES = ("waiting", "settle", "exit", "stabilize", "done", "safe")
+MODES = ("waiting", "settle", "exit", "stabilize", "done", "safe", "hold")
 MAX_JUDGED_GAP = 5  # frames a gap between two judged frames counts at most (the arm's hold)
 
 
@@ -56,6 +60,7 @@ class StabilizerConfig:
     stale_ms: float = 40.0  # no prediction for this long -> safe mode
     settle_s: float = 0.0  # hold still this long after contact before the exit (§3.6: "once
     # the object has been successfully stabilized against the plane")
+    continuous: bool = False  # no exit, no end: stabilize whenever slip is predicted in contact
 
     def __post_init__(self) -> None:
         if self.settle_s < 0:
@@ -95,6 +100,7 @@ class Stabilizer:
         self._resume_mode = "waiting"
         self._last_seq = 0
         self._last_stamp = 0  # stamp of the frame last answered (safe commands carry it)
+        self.stabilizations = 0  # how many times the law began pressing (episodes of slip)
 
     # --- inputs -----------------------------------------------------------------------------
     def on_baseline(self, baseline: SensorBaseline) -> None:
@@ -199,6 +205,8 @@ class Stabilizer:
     def _law(self, pred: SlipPrediction) -> np.ndarray:
         c, seq = self.config, self._judged(pred.seq)
         in_contact = self._pdc() > c.contact_pdc
+        if c.continuous:
+            return self._continuous(pred.slip and pred.contact and in_contact, in_contact, seq)
         if self.mode == "waiting":
             if not in_contact:
                 return np.zeros(3)
@@ -215,23 +223,52 @@ class Stabilizer:
                     return np.zeros(3)
                 return self.exit_velocity.copy()
             self.mode, self._active_since = "stabilize", seq
+            self.stabilizations += 1
         if self.mode == "done":
             return np.zeros(3)
         return self._stabilize(slip, seq)
 
-    def _stabilize(self, slip: bool, seq: int) -> np.ndarray:
-        c = self.config
+    def _continuous(self, slip: bool, in_contact: bool, seq: int) -> np.ndarray:
+        """A rig running all day: hold in contact, eq. (11) while slip is predicted, hold again
+        after `no_slip_end_s` without slip; out of contact, wait (never pressing there)."""
+        if not in_contact:
+            self.mode, self._slip_since = "waiting", None
+            return np.zeros(3)
+        if self.mode == "waiting":
+            self.mode = "hold"
+        if self.mode == "hold":
+            if not slip:
+                return np.zeros(3)
+            self.mode, self._active_since, self._last_slip = "stabilize", seq, None
+            self.stabilizations += 1
+        if self._quiet_s(slip, seq) >= self.config.no_slip_end_s:
+            self.mode = "hold"
+            return np.zeros(3)
+        return self._press(slip, seq)
+
+    def _quiet_s(self, slip: bool, seq: int) -> float:
+        """Track the run of slip predictions; the time since the last one (or since the
+        stabilization began)."""
         if slip:
             self._last_slip = seq
             self._slip_since = seq if self._slip_since is None else self._slip_since
         else:
             self._slip_since = None
         last = self._last_slip if self._last_slip is not None else self._active_since
-        quiet_s = (seq - last) * FRAME_DT
+        return (seq - last) * FRAME_DT
+
+    def _stabilize(self, slip: bool, seq: int) -> np.ndarray:
+        c = self.config
+        quiet_s = self._quiet_s(slip, seq)
         active_s = (seq - self._active_since) * FRAME_DT
         if quiet_s >= c.no_slip_end_s or active_s >= c.trial_max_s:
             self.mode = "done"
             return np.zeros(3)
+        return self._press(slip, seq)
+
+    def _press(self, slip: bool, seq: int) -> np.ndarray:
+        """Eq. (11) with the ramped delta(t) of §4.6: delta N while slip, else still."""
+        c = self.config
         if not slip or self._normal is None:
             return np.zeros(3)
         slip_s = (seq - self._slip_since) * FRAME_DT

@@ -113,6 +113,10 @@ class Keys:
         """A service's trial queryable: a TrialSpec in, the service reset for it."""
         return self._k(check_chunk("service", service), "trial")
 
+    def stop(self) -> str:
+        """The arm's stop queryable: ends the running trial ("stopped"), whatever it is."""
+        return self._k("arm", "stop")
+
     def trace(self) -> str:
         """Queryable: the controller's TrialTrace of the running (or last) trial."""
         return self._k("controller", "trace")

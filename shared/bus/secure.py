@@ -8,7 +8,7 @@ all (`users.txt`) and routes, from each, only what that identity may send (ingre
 |---|---|---|
 | sensor, predictor, controller, arm | `<prefix>/<itself>/**` | `*/health` (predictor: and |
 | | | `sensor/*/baseline`) |
-| driver (campaigns, `slipguard up`) | - | `*/trial`, `controller/trace`, `*/health` |
+| driver (campaigns, `slipguard up`) | - | `*/trial`, `arm/stop`, `controller/trace`, `*/health` |
 | operator (`slipguard models`) | - | `predictor/models[/*]`, `controller/trace`, `*/health` |
 | monitor (`status`, `echo`) | - | `*/health` |
 
@@ -45,7 +45,7 @@ ALL_MESSAGES = [
 ]  # fmt: skip
 SERVICE_QUERIES = {"predictor": ["sensor/*/baseline"]}  # a restarted predictor asks for it
 TOOL_QUERIES = {
-    "driver": ["*/trial", "controller/trace", "*/health"],
+    "driver": ["*/trial", "arm/stop", "controller/trace", "*/health"],
     "operator": ["predictor/models", "predictor/models/*", "controller/trace", "*/health"],
     "monitor": ["*/health"],
 }

@@ -36,6 +36,12 @@ class Trace:
                           predictions=self.predictions, commands=self.commands,
                           baseline=self.baseline)  # fmt: skip
 
+    def drop_before(self, seq: int) -> None:
+        """Forget every message of a frame before `seq` (a continuous run keeps a window)."""
+        for name in ("frames", "arm", "predictions", "commands"):
+            kept = getattr(self, name)
+            del kept[: next((i for i, m in enumerate(kept) if m.seq >= seq), len(kept))]
+
     @classmethod
     def of(cls, msg: TrialTrace) -> Trace:
         """A Trace from its wire form."""

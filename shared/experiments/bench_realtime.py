@@ -71,6 +71,7 @@ def measure(registry: Path, seconds: float) -> RealtimeRun:
     from slipguard.stack.launcher import plan_stack, slipguard_stack
     from slipguard.testing.rtt import round_trips
     from slipguard.tools.demo import PREDICTOR
+    from slipguard.tools.status import service_health
     from slipguard.trials import plane_trial
 
     frames = int(seconds * FRAME_HZ) + REST_FRAMES
@@ -89,7 +90,9 @@ def measure(registry: Path, seconds: float) -> RealtimeRun:
             sub.undeclare()
         trace = driver.trace
         driver.close()
-        health = {n: _health(session, keys, n) for n in SERVICES}
+        health = {n: service_health(session, keys, n) for n in SERVICES}
+    if missing := [n for n, h in health.items() if h is None]:
+        raise UserError(f"no health reply from the {', '.join(missing)} after the run")
     rtt.append(round_trips("raw", 300))
     arm = health["arm"]
     stamps = [f.stamp_ns for f in trace.frames]
@@ -147,11 +150,6 @@ class Arrivals:
             if len(ms):
                 out[names[stage]] = (float(np.percentile(ms, 50)), float(np.percentile(ms, 99)))
         return out
-
-
-def _health(session, keys, name: str) -> Health:
-    (reply,) = list(session.get(keys.health(name), timeout=5.0))
-    return decode(Health, reply.ok.payload.to_bytes())
 
 
 def _count(h: Health, key: str, field: str) -> int:

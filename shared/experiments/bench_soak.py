@@ -27,6 +27,7 @@ import zenoh
 
 from slipguard.errors import UserError
 from slipguard.markdown import md_table
+from slipguard.tools.status import service_health
 
 SERVICES = ("sensor", "predictor", "controller", "arm")
 FAULTS = ("kill", "pause", "fuzz", "forge")
@@ -169,7 +170,7 @@ def soak(registry: Path, seconds: float, every: float, fuzz: int, seed: int = 0,
         launcher.stop_requested = True
         supervisor.join(10)
         driver.close()
-        arm = _health(session, keys, "arm")
+        arm = service_health(session, keys, "arm")
         if arm is not None:
             frames = arm.keys.get("arm/frames")
             run.frames_lost = frames.dropped if frames else 0
@@ -186,14 +187,6 @@ def soak(registry: Path, seconds: float, every: float, fuzz: int, seed: int = 0,
 
 def _reason(message: str) -> str:
     return re.sub(r"trial \d+: ", "", message).split(" (")[0][:60]
-
-
-def _health(session, keys, name: str):
-    from slipguard.bus.health import Health
-    from slipguard.messages import decode
-
-    replies = [r for r in session.get(keys.health(name), timeout=5.0) if r.ok is not None]
-    return decode(Health, replies[0].ok.payload.to_bytes()) if replies else None
 
 
 def report(run: SoakRun) -> str:

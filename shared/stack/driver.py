@@ -126,6 +126,10 @@ class StackDriver:
     def run(self, spec: TrialSpec, timeout_s: float | None = None) -> TrialResult:
         """Run one trial and return how it ended (TrialError if it could not run). The spec
         goes out with a fresh attempt id (`run`): only the result echoing it ends the wait."""
+        return self.wait(self.start(spec), timeout_s)
+
+    def start(self, spec: TrialSpec) -> TrialSpec:
+        """Start one trial on the services; the spec sent (with its fresh attempt id)."""
         spec = msgspec.structs.replace(spec, run=secrets.randbits(63))
         self.spec = spec
         with self._lock:
@@ -134,26 +138,33 @@ class StackDriver:
             self._results.get_nowait()
         while not self._left.empty():
             self._left.get_nowait()
-        services = COLLECT_SERVICES if spec.scenario == "collect" else TRIAL_SERVICES
+        services = self._services(spec)
         if self.watch and (gone := self._missing(services)):  # left between two trials
             raise TrialError(f"trial {spec.trial}: the {gone[0]} is not on the bus (no token)")
         for service in services:
             self._start(service, spec)
+        return spec
+
+    def stop(self) -> str:
+        """Ask the arm to end the running trial now ("stopped"); its answer."""
+        replies = list(self.session.get(self.keys.stop(), timeout=QUERY_TIMEOUT_S))
+        if not replies:
+            raise TrialError("the arm did not answer the stop (is it running?)")
+        reply = replies[0]
+        if reply.err is not None:
+            raise TrialError(f"the arm refused the stop: {reply.err.payload.to_string()}")
+        return reply.ok.payload.to_string()
+
+    @staticmethod
+    def _services(spec: TrialSpec) -> tuple[str, ...]:
+        return COLLECT_SERVICES if spec.scenario == "collect" else TRIAL_SERVICES
+
+    def wait(self, spec: TrialSpec, timeout_s: float | None = None) -> TrialResult:
+        """Wait for the result of the trial `start` sent (and its trace, if recording)."""
         wait = timeout_s if timeout_s is not None else 30.0 + spec.max_frames * 0.05
-        deadline = time.monotonic() + wait
-        while True:
-            if not self._left.empty() and (gone := self._left.get()) in services:
-                raise TrialError(f"trial {spec.trial}: the {gone} left the bus (token gone)")
-            try:
-                result = self._results.get(timeout=min(max(deadline - time.monotonic(), 0.01),
-                                                       0.5))  # fmt: skip
-            except queue.Empty:
-                if time.monotonic() < deadline:
-                    continue
-                why = f"trial {spec.trial}: no result from the arm in {wait:g} s"
-                raise TrialError(why) from None
-            if (result.trial, result.run) == (spec.trial, spec.run):
-                break
+        result = self.poll(spec, wait)
+        if result is None:
+            raise TrialError(f"trial {spec.trial}: no result from the arm in {wait:g} s")
         if self.record:  # the last frame's messages travel other links than the result
             settle = time.monotonic() + SETTLE_S
             while True:
@@ -165,6 +176,23 @@ class StackDriver:
         with self._lock:
             self.trace.result = result
         return result
+
+    def poll(self, spec: TrialSpec, seconds: float) -> TrialResult | None:
+        """The trial's result if it comes within `seconds`, else None (TrialError if one of its
+        services left the bus meanwhile)."""
+        services, deadline = self._services(spec), time.monotonic() + seconds
+        while True:
+            if not self._left.empty() and (gone := self._left.get()) in services:
+                raise TrialError(f"trial {spec.trial}: the {gone} left the bus (token gone)")
+            try:
+                result = self._results.get(timeout=min(max(deadline - time.monotonic(), 0.01),
+                                                       0.5))  # fmt: skip
+            except queue.Empty:
+                if time.monotonic() < deadline:
+                    continue
+                return None
+            if (result.trial, result.run) == (spec.trial, spec.run):
+                return result
 
     def fetch_trace(self) -> Trace:
         """The controller's trace of the last trial `run` sent (checked by its run id)."""

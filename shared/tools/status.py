@@ -37,6 +37,18 @@ def health_rows(session: zenoh.Session, keys: Keys, timeout: float) -> list[tupl
     return rows
 
 
+def service_health(session: zenoh.Session, keys: Keys, name: str, timeout: float = 5.0
+                   ) -> Health | None:  # fmt: skip
+    """One service's Health (None if it did not answer or answered garbage)."""
+    for r in session.get(keys.health(name), timeout=timeout):
+        if r.ok is not None:
+            try:
+                return decode(Health, r.ok.payload.to_bytes())
+            except MessageError:
+                return None
+    return None
+
+
 def duplicated(rows: list[tuple[str, object]]) -> dict[str, list[int]]:
     """Service names answered by more than one process (their pids): two stacks, or a service
     started twice, on one prefix."""

@@ -5,6 +5,11 @@ the campaigns do on the stacks they start, and prints each result and the succes
 same seed gives the same trial as in-process: a lab checks its deployed stack against the
 simulation, or runs a slice of a campaign on it. Models default to every one the predictor
 serves.
+
+With --continuous, one run as a rig runs all day: the controller stabilizes whenever slip is
+predicted in contact (no exit, no end of its own), a status line every --status-every seconds,
+until --seconds have passed, the object fell, or Ctrl-C (the arm is stopped and brakes to zero).
+On the simulated rig a partner moves the object against the finger (§3.7's scene).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from pathlib import Path
 import msgspec
 
 from slipguard.bus.keys import Keys
+from slipguard.constants import FRAME_DT, NOVEL_OBJECT
 from slipguard.errors import UserError
 from slipguard.experiments.campaigns import trace_arrays
 from slipguard.experiments.stats import exit_timing
@@ -25,16 +31,22 @@ from slipguard.stack.driver import StackDriver
 from slipguard.tools.bus import add_tool_bus, tool_prefix, tool_session
 from slipguard.tools.demo import DEMO_OBJECTS, success_table
 from slipguard.tools.models import list_models
-from slipguard.trials import partner_trial, plane_trial
+from slipguard.tools.status import service_health
+from slipguard.trials import continuous_trial, partner_trial, plane_trial
 
 TIMEOUT_S = 20.0  # the models query (the predictor answers between two frames)
+
+
+def _objects(args: argparse.Namespace) -> list[str]:
+    default = NOVEL_OBJECT if args.continuous else ",".join(DEMO_OBJECTS)
+    return [o.strip() for o in (args.objects or default).split(",") if o.strip()]
 
 
 def specs(args: argparse.Namespace, models: list[str]) -> list[TrialSpec]:
     """The trials asked for: every model x object x trial number, seeded from --seed."""
     make = plane_trial if args.scenario == "plane" else partner_trial
     settings = {"max_frames": args.max_frames} if args.max_frames else {}
-    objects = [o.strip() for o in args.objects.split(",") if o.strip()]
+    objects = _objects(args)
     jobs = [(m, o, k) for m in models for o in objects for k in range(args.trials)]
     return [make(i, obj, model, seed=args.seed + k, **settings)
             for i, (model, obj, k) in enumerate(jobs)]  # fmt: skip
@@ -46,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
         models = args.model or [c.name for c in list_models(session, keys, timeout=TIMEOUT_S)]
         if not models:
             raise UserError(f"the predictor on {keys.prefix} serves no model: nothing to follow")
+        if args.continuous:
+            return run_continuous(args, session, keys, models)
         driver = StackDriver(session, keys, record="controller")
         results, timings = [], []
         try:
@@ -68,17 +82,74 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_continuous(args: argparse.Namespace, session, keys: Keys, models: list[str]) -> int:
+    """One continuous run: status lines while it runs, Ctrl-C stops the arm, then a summary."""
+    if args.seconds <= 0 or args.status_every <= 0:
+        raise UserError("--seconds and --status-every must be positive")
+    objects = _objects(args)
+    if len(objects) != 1:
+        raise UserError(f"a continuous run holds one object, not {len(objects)}: --objects X")
+    if len(models) != 1:
+        raise UserError(f"a continuous run follows one model; the predictor serves "
+                        f"{', '.join(models)}: name it with --model")  # fmt: skip
+    spec = continuous_trial(objects[0], models[0], seed=args.seed, seconds=args.seconds)
+    driver = StackDriver(session, keys)
+    try:
+        spec = driver.start(spec)
+        print(f"continuous run: {spec.object}, {spec.model}, up to {args.seconds:g} s; Ctrl-C "
+              f"stops it", flush=True)  # fmt: skip
+        result = None
+        try:
+            while result is None:
+                result = driver.poll(spec, args.status_every)
+                if result is None:
+                    print(_status_line(session, keys), flush=True)
+        except KeyboardInterrupt:
+            print(f"stopping: {driver.stop()}", flush=True)
+            result = driver.wait(spec, timeout_s=TIMEOUT_S)
+    finally:
+        driver.close()
+    print(_status_line(session, keys, result.frames))
+    print(f"ended: {result.end}; {'dropped' if result.dropped else 'held'} after "
+          f"{result.frames * FRAME_DT:.1f} s ({result.frames} frames)")  # fmt: skip
+    return 1 if result.dropped else 0
+
+
+def _status_line(session, keys: Keys, frames: int | None = None) -> str:
+    """Where the run is: the arm's frame, the controller's mode and its stabilizations."""
+    ctl, arm = service_health(session, keys, "controller"), service_health(session, keys, "arm")
+    if frames is None:
+        frame = arm.state.get("frame", "-") if arm else "?"
+        frames = int(frame) if frame.isdigit() else 0
+    state = ctl.state if ctl else {}
+    return (f"{frames * FRAME_DT:8.1f} s  mode {state.get('mode', '?')}, stabilized "
+            f"{state.get('stabilizations', '0')} times")  # fmt: skip
+
+
 def add_subcommand(sub: argparse._SubParsersAction) -> None:
     """`slipguard trial`."""
     p = sub.add_parser("trial", help="run trials on a stack that is already up, print results",
                        description=__doc__.split("\n\n", 1)[1])  # fmt: skip
     add_tool_bus(p)
     p.add_argument("--scenario", choices=("plane", "partner"), default="plane")
-    p.add_argument("--objects", default=",".join(DEMO_OBJECTS), help="comma-separated objects")
+    p.add_argument("--objects", help=f"comma-separated objects (default: {','.join(DEMO_OBJECTS)}"
+                   f"; continuous: {NOVEL_OBJECT})")  # fmt: skip
     p.add_argument("--model", action="append", help="model to follow, repeatable (default: all "
                    "the predictor serves)")  # fmt: skip
     p.add_argument("--trials", type=int, default=1, help="trials per object and model")
     p.add_argument("--seed", type=int, default=0, help="first trial seed")
     p.add_argument("--max-frames", type=int, help="end each trial after this many frames")
     p.add_argument("--out", type=Path, help="write the TrialResults to this JSON file")
+    g = p.add_argument_group("continuous run")
+    g.add_argument("--continuous", action="store_true", help="one run that stabilizes whenever "
+                   "slip is predicted, until --seconds, a drop or Ctrl-C")  # fmt: skip
+    g.add_argument("--seconds", type=float, default=8 * 3600.0, help="end it after this long "
+                   "(default: 8 h, a working day)")  # fmt: skip
+    g.add_argument(
+        "--status-every",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="print a status line every S seconds (default 10)",
+    )
     p.set_defaults(run=run)

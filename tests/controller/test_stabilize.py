@@ -186,3 +186,31 @@ def test_settle_holds_still_after_contact_before_the_exit():
     assert [c.mode for c in cmds] == ["settle"] * 10 + ["exit", "stabilize"]
     assert all(c.linear == [0.0, 0.0, 0.0] for c in cmds[:10])
     np.testing.assert_allclose(cmds[10].linear, [-0.05, 0.0, 0.0])
+
+
+def test_continuous_holds_presses_while_slip_and_holds_again_without_end():
+    ctl = make(delta=0.02, continuous=True, no_slip_end_s=0.045)
+    quiet = 5  # frames after the last slip that end an episode (>= 0.045 s)
+    cmds = run(ctl, [False] * 3 + [True] * 2 + [False] * (quiet + 2) + [True] + [False] * 300)
+    modes = [c.mode for c in cmds]
+    assert modes[:3] == ["hold"] * 3  # in contact, no slip: still, no exit motion
+    assert all(c.linear == [0.0, 0.0, 0.0] for c in cmds[:3])
+    normal = contact_normal(frame(0).vector()[:19], BASE[:19])
+    np.testing.assert_allclose(cmds[3].linear, 0.02 * normal)  # eq. (11) while slip
+    assert modes[3 : 4 + quiet] == ["stabilize"] * (1 + quiet)
+    assert modes[4 + quiet : 7 + quiet] == ["hold"] * 3  # quiet long enough: holding again
+    assert modes[7 + quiet] == "stabilize"  # a new episode
+    assert "done" not in modes and set(modes[7 + 2 * quiet :]) == {"hold"}  # never ends
+    assert ctl.stabilizations == 2
+
+
+def test_continuous_waits_out_of_contact_and_never_presses_there():
+    ctl = make(delta=0.02, continuous=True)
+    cmds = run(ctl, [True] * 4, pdc=1.0)  # slip predicted, but nothing touches the finger
+    assert [c.mode for c in cmds] == ["waiting"] * 4
+    assert all(c.linear == [0.0, 0.0, 0.0] for c in cmds)
+    cmds = run(ctl, [True, True], t0=4)  # contact: slip is stabilized
+    assert [c.mode for c in cmds] == ["stabilize"] * 2
+    cmds = run(ctl, [True], pdc=1.0, t0=6)  # contact lost mid-episode: stop pressing, wait
+    assert cmds[0].mode == "waiting" and cmds[0].linear == [0.0, 0.0, 0.0]
+    assert ctl.stabilizations == 1

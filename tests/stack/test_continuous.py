@@ -1,0 +1,67 @@
+"""A continuous run on a running stack (issue 15): the controller stabilizes whenever slip is
+predicted in contact, with no exit and no end of its own, until the arm is stopped."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from msgspec.structs import replace
+from stackutil import FOLLOWED, by_seq, running_stack
+
+from slipguard.constants import NOVEL_OBJECT
+from slipguard.predictor.core import PredictorCore
+from slipguard.predictor.runtime import load_registry
+from slipguard.stack.runner import run_trial
+from slipguard.trials import continuous_trial
+
+pytestmark = pytest.mark.stack
+
+
+def test_a_continuous_run_on_the_stack_is_the_in_process_run(quick_registry):
+    spec = continuous_trial(NOVEL_OBJECT, FOLLOWED, seed=4, seconds=7.0)
+    want = run_trial(spec, PredictorCore(load_registry(quick_registry)))
+    modes = [c.mode for c in want.commands]
+    assert {"hold", "stabilize"} <= set(modes) and not {"exit", "done"} & set(modes)
+    assert want.result.end in ("max_frames", "dropped")
+    with running_stack(quick_registry, "lockstep") as stack:
+        result = stack.driver.run(spec)
+        got = stack.driver.trace
+    assert replace(result, run=0) == replace(want.result, run=0)
+    assert by_seq(got.arm) == want.arm
+    assert [replace(c, run=0) for c in by_seq(got.commands)] == want.commands
+
+
+def test_the_trial_command_runs_continuously_until_ctrl_c_stops_the_arm(quick_registry):
+    with running_stack(quick_registry, "lockstep") as stack:
+        tool = subprocess.Popen(
+            [sys.executable, "-m", "slipguard", "trial", "--continuous", "--connect",
+             stack.plan.endpoint, "--prefix", stack.plan.prefix, "--model", FOLLOWED,
+             "--seconds", "3600", "--status-every", "0.5", "--seed", "2"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        lines = []
+        try:
+            deadline = time.monotonic() + 600
+            while time.monotonic() < deadline:  # two status lines: it is running
+                line = tool.stdout.readline()
+                if not line:
+                    break
+                lines.append(line)
+                if sum(" mode " in ln for ln in lines) >= 2:
+                    break
+            tool.send_signal(signal.SIGINT)
+            out, err = tool.communicate(timeout=300)
+        finally:
+            if tool.poll() is None:
+                os.kill(tool.pid, signal.SIGKILL)
+        health = stack.session.get(stack.keys.health("arm"), timeout=10.0)
+        arm_state = [r.ok.payload.to_bytes() for r in health if r.ok is not None]
+    text = "".join(lines) + out
+    assert f"continuous run: {NOVEL_OBJECT}, {FOLLOWED}, up to 3600 s" in text, err[-2000:]
+    assert "stopping: trial 0 stopped" in text, err[-2000:]
+    assert "ended: stopped;" in text
+    assert tool.returncode == 0  # held (seed 2 holds the cup for a minute in-process)
+    assert arm_state and b"trial 0 stopped" in arm_state[0]  # the arm's own last_result
