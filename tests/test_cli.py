@@ -84,3 +84,14 @@ def test_a_misspelt_option_of_a_subcommand_prints_that_subcommands_usage(capsys)
     assert (
         err.splitlines()[-1] == "slipguard experiment plane: error: unrecognized arguments: --quik"
     )
+
+
+@pytest.mark.parametrize(
+    ("extra", "named"),
+    [(["--scenario", "partner"], "--scenario"), (["--trials", "3"], "--trials"),
+     (["--seconds", "0"], "--seconds")],
+)  # fmt: skip
+def test_a_continuous_run_refuses_options_that_cannot_apply_before_dialling(extra, named, capsys):
+    rc = main(["trial", "--continuous", "--connect", "tcp/127.0.0.1:1", *extra])  # nobody there
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.count("\n") == 0 and named in err, err

@@ -162,17 +162,20 @@ def test_frames_the_arm_ended_the_trial_before_are_counted_superseded():
     assert c.service.ctl is None and c.superseded() == 2  # frames 4 and 5 never answered
 
 
-def test_a_continuous_run_keeps_a_window_of_its_trace_not_the_whole_day():
-    c = Controller("lockstep", spec=continuous_trial("box", MODEL, seed=0, seconds=3600.0))
-    last = 2 * TRACE_WINDOW + 10
+@pytest.mark.parametrize("lost", [False, True], ids=["every-frame", "trim-frames-lost"])
+def test_a_continuous_run_keeps_a_window_of_its_trace_not_the_whole_day(lost):
+    c = Controller("realtime", spec=continuous_trial("box", MODEL, seed=0, seconds=3600.0))
+    last = 3 * TRACE_WINDOW + 10
+    skipped = {TRACE_WINDOW, 2 * TRACE_WINDOW, 3 * TRACE_WINDOW} if lost else set()
     for seq in range(last + 1):
-        c.give(seq)
-    assert [s for s, _ in c.answered()] == list(range(last + 1))  # every frame answered
+        if seq not in skipped:  # a frame lost on the way must not skip a trim
+            c.give(seq)
+    assert [s for s, _ in c.answered()] == [s for s in range(last + 1) if s not in skipped]
     trace = c.shell.ask(c.shell.keys.trace())
     for kept in (trace.frames, trace.arm, trace.predictions, trace.commands):
         seqs = [m.seq for m in kept]
-        assert seqs == list(range(last - len(seqs) + 1, last + 1))  # the newest, contiguous
-        assert TRACE_WINDOW <= len(seqs) <= 2 * TRACE_WINDOW
+        assert seqs == [s for s in range(seqs[0], last + 1) if s not in skipped]  # the newest
+        assert TRACE_WINDOW <= last - seqs[0] < 2 * TRACE_WINDOW
 
 
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])

@@ -9,7 +9,6 @@ random rotations; every command steps one frame from frame 0 on.
 
 from __future__ import annotations
 
-from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,15 +18,13 @@ from slipguard.arm.safety import DEFAULT_LIMITS, MotionLimits, SafetyLimits
 from slipguard.arm.world import World
 from slipguard.constants import (
     FRAME_DT,
-    LABEL_SLIP,
-    LABEL_STATIC,
     REST_FRAMES,
     SLIP_SPEED_THRESH_M_S,
     TIP_RADIUS_M,
 )
 from slipguard.messages import ArmState, CollectionPlan, ContactState, VelocityCommand
 from slipguard.skin_mechanics import tip_stiffness
-from slipguard.tactile.labels import frame_sliding_speed, slip_onset
+from slipguard.tactile.labels import ONSET_MIN_FRAMES, frame_sliding_speed
 
 DROP_M = 0.02  # the object counts as dropped once it has fallen this far from its pinned spot
 APPROACH_GAP_M = 0.004  # collection: the tip starts this far above the surface (a short descent)
@@ -57,8 +54,9 @@ class ScenarioCore:
     def __init__(self, limits: SafetyLimits = DEFAULT_LIMITS) -> None:
         self.limits = limits
         self.motion: MotionLimits | None = None  # set at start(), around the start position
-        self.sliding_speeds = array("d")  # per frame stepped (m/s, the skin over objects): 8 B
-        # a frame, so a continuous run of a day keeps ~70 MB
+        self._frames = 0  # frames recorded so far
+        self._run_start: int | None = None  # first frame of the current run of true sliding
+        self._onset: int | None = None  # slide_onset, once found (kept online: no per-frame list)
 
     def close(self) -> None:
         self.world.close()
@@ -92,13 +90,20 @@ class ScenarioCore:
     def slide_onset(self) -> int | None:
         """The first frame (seq) of the first run of true sliding (>= ONSET_MIN_FRAMES frames
         faster than SLIP_SPEED_THRESH_M_S) since the hold began; None if the skin never slid."""
-        speeds = np.asarray(self.sliding_speeds[self.hold_frame :])
-        onset = slip_onset(np.where(speeds > SLIP_SPEED_THRESH_M_S, LABEL_SLIP, LABEL_STATIC))
-        return None if onset is None else onset + self.hold_frame
+        return self._onset
 
     def _recorded(self, state: tuple[ArmState, ContactState]) -> tuple[ArmState, ContactState]:
-        contact = state[1]
-        self.sliding_speeds.append(frame_sliding_speed(contact.normal_force, contact.slip_velocity))
+        """Follow the sliding onset frame by frame (labels.slip_onset's rule, kept online)."""
+        k, contact = self._frames, state[1]
+        self._frames += 1
+        if self._onset is None and k >= self.hold_frame:
+            speed = frame_sliding_speed(contact.normal_force, contact.slip_velocity)
+            if speed > SLIP_SPEED_THRESH_M_S:
+                self._run_start = k if self._run_start is None else self._run_start
+                if k - self._run_start + 1 >= ONSET_MIN_FRAMES:
+                    self._onset = self._run_start
+            else:
+                self._run_start = None
         return state
 
     def _step(self, v: np.ndarray, w: np.ndarray | None = None) -> tuple[ArmState, ContactState]:

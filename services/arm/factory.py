@@ -9,8 +9,12 @@ from __future__ import annotations
 from slipguard.arm.core import PlaneArmCore, PlaneScenario, ScenarioCore
 from slipguard.arm.objects import get_spec
 from slipguard.arm.safety import DEFAULT_LIMITS, SafetyLimits
+from slipguard.constants import FRAME_DT
 from slipguard.messages import TrialResult, TrialSpec, VelocityCommand
 from slipguard.trials import check_scenario
+
+CONTINUOUS_PARTNER_MAX_S = 3600.0  # a simulated continuous run: the partner moves this long at
+# most, then holds still (its motion is drawn up front: ~60 MB for an hour)
 
 
 def check_spec(spec: TrialSpec) -> TrialSpec:
@@ -25,10 +29,14 @@ def arm_core(spec: TrialSpec, limits: SafetyLimits = DEFAULT_LIMITS) -> Scenario
     within `limits` whatever it is commanded."""
     check_spec(spec)
     if spec.scenario in ("partner", "continuous"):  # continuous: a partner moves the object
-        from slipguard.arm.partner import PartnerArmCore, PartnerScenario
+        from slipguard.arm.partner import PartnerArmCore, PartnerMotion, PartnerScenario
 
+        motion = PartnerMotion()
+        if spec.scenario == "continuous":  # the partner moves all run (an hour at most)
+            seconds = min(spec.max_frames * FRAME_DT, CONTINUOUS_PARTNER_MAX_S)
+            motion = PartnerMotion(duration_s=max(seconds, 2 * motion.still_s))
         scenario = PartnerScenario(
-            object=spec.object, seed=spec.seed, squeeze_factor=spec.pin_factor
+            object=spec.object, seed=spec.seed, squeeze_factor=spec.pin_factor, motion=motion
         )
         return PartnerArmCore(scenario, limits)
     if spec.scenario == "collect":

@@ -15,7 +15,8 @@ import logging
 import time
 
 from slipguard.arm.real import RealArmCore
-from slipguard.arm.safety import safety_limits
+from slipguard.arm.safety import check_stop, safety_limits
+from slipguard.bus.keys import NOT_RUNNING
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.stack import REALTIME_INBOX, StackConfig
 from slipguard.constants import FRAME_DT
@@ -51,13 +52,14 @@ class RealArmService:
         log.info("trial %d on the real arm, model %s", spec.trial, spec.model)
         return spec
 
-    def on_stop(self, _req: QueryRequest) -> str:
+    def on_stop(self, req: QueryRequest) -> str:
         """End the running trial now (the arm brakes to zero): an operator's stop."""
         if self.core.trial is None:
-            return "no trial running"
-        trial = self.core.trial.spec.trial
+            return NOT_RUNNING
+        spec = self.core.trial.spec
+        check_stop(req.payload, spec)
         self.finish("stopped")
-        return f"trial {trial} stopped"
+        return f"trial {spec.trial} stopped"
 
     def on_pose(self, state: ArmState) -> None:
         self.core.on_pose(state, time.monotonic_ns())

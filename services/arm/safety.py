@@ -30,7 +30,7 @@ import numpy as np
 
 from slipguard.config.stack import ArmConfig
 from slipguard.constants import FRAME_DT, ISO_10218_REDUCED_SPEED_M_S, PRESS_LIMIT_N
-from slipguard.messages import VelocityCommand
+from slipguard.messages import TrialSpec, VelocityCommand
 
 
 @dataclass(frozen=True)
@@ -159,3 +159,17 @@ class MotionLimits:
             return v
         self._count("workspace")
         return (end * (limit / reach) - offset) / FRAME_DT
+
+
+def check_stop(payload: bytes | None, spec: TrialSpec) -> None:
+    """A stop ends the running trial if it names its attempt (run id) or names none: an
+    operator's stop of one run never ends another driver's trial (ValueError, one line)."""
+    if not payload:
+        return
+    try:
+        run = int(payload.decode())
+    except (UnicodeDecodeError, ValueError):
+        raise ValueError(f"a stop's payload is a run id, not {payload[:40]!r}") from None
+    if run != spec.run:
+        raise ValueError(f"trial {spec.trial} is another attempt (run {spec.run}), not run "
+                         f"{run}: not stopped")  # fmt: skip

@@ -30,7 +30,8 @@ import msgspec
 import numpy as np
 
 from slipguard.arm.factory import arm_core, trial_end, trial_result
-from slipguard.arm.safety import CommandGate, safety_limits
+from slipguard.arm.safety import CommandGate, check_stop, safety_limits
+from slipguard.bus.keys import NOT_RUNNING
 from slipguard.bus.service_main import service_main
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.stack import LOCKSTEP_INBOX, StackConfig
@@ -47,6 +48,7 @@ log = logging.getLogger("slipguard.arm")
 ZERO = VelocityCommand(seq=0, stamp_ns=0, linear=[0.0, 0.0, 0.0], mode="hold")
 FRAMES_KEY = "arm/frames"  # real time: frames stepped late (catching up) or dropped (stalls)
 MAX_CATCH_UP = 10  # real time: frames stepped back to back at most after a stall
+LATENCY_KEPT = 360_000  # real time: end-to-end latencies kept (an hour's frames; 8 B each)
 
 
 class ArmService:
@@ -101,13 +103,14 @@ class ArmService:
             self.clock.due = self.t0 + 1.5 * FRAME_DT
         return spec
 
-    def on_stop(self, _req: QueryRequest) -> str:
+    def on_stop(self, req: QueryRequest) -> str:
         """End the running trial now (an operator's stop of a continuous run)."""
         if self.core is None:
-            return "no trial running"
-        trial = self.spec.trial
+            return NOT_RUNNING
+        spec = self.spec
+        check_stop(req.payload, spec)
         self.finish("stopped")
-        return f"trial {trial} stopped"
+        return f"trial {spec.trial} stopped"
 
     def finish(self, end: str) -> None:
         """Publish how the trial ended and free the world."""
@@ -153,6 +156,8 @@ class ArmService:
             self.taken_at = time.monotonic()
             if cmd.mode != "safe":  # a watchdog's command answers no new frame
                 self.latency_ns.append(time.time_ns() - cmd.stamp_ns)
+                if len(self.latency_ns) > 2 * LATENCY_KEPT:  # a continuous run: the last hour
+                    del self.latency_ns[:LATENCY_KEPT]
             if self.latest is None or cmd.seq >= self.latest.seq:
                 self.latest = cmd
             if cmd.mode == "done":

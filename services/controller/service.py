@@ -83,6 +83,7 @@ class ControllerService:
         self.spec: TrialSpec | None = None
         self.join = Join()
         self.trace = Trace()  # of the trial `spec`: what arrived and what was sent
+        self.next_trim = TRACE_WINDOW  # a continuous run: the frame seq of the next trim
         self.predictor_alive = True  # until the liveliness watch says otherwise
         self.last_prediction_ns = 0
         self.put_off = 0  # real time: inputs taken in since the last answer (see _put_off)
@@ -110,8 +111,9 @@ class ControllerService:
         self.ctl = controller_core(spec, max_speed=c.max_speed, stale_ms=self.stale_ms)
         self.ctl.on_predictor_alive(self.predictor_alive)
         self.spec, self.join, self.last_prediction_ns = spec, Join(), 0
-        self.trace = Trace()
-        self.shell.state.update(trial=str(spec.trial), mode=self.ctl.mode, model=spec.model)
+        self.trace, self.next_trim = Trace(), TRACE_WINDOW
+        self.shell.state.update(trial=str(spec.trial), mode=self.ctl.mode, model=spec.model,
+                                stabilizations="0")  # fmt: skip
         return spec
 
     def on_trace(self, _req: QueryRequest) -> TrialTrace:
@@ -126,8 +128,9 @@ class ControllerService:
         if spec is None or msg.seq >= spec.max_frames:
             return
         getattr(self.trace, field).append(msg)
-        if spec.scenario == "continuous" and field == "frames" and msg.seq % TRACE_WINDOW == 0:
+        if spec.scenario == "continuous" and field == "frames" and msg.seq >= self.next_trim:
             self.trace.drop_before(msg.seq - TRACE_WINDOW)
+            self.next_trim = msg.seq + TRACE_WINDOW  # a lost frame cannot skip a trim
 
     def on_result(self, result: TrialResult) -> None:
         """The arm ended the trial (max_frames, abort): stop following it (no watchdog)."""

@@ -44,6 +44,9 @@ def check_prefix(prefix: str) -> str:
     return prefix
 
 
+NOT_RUNNING = "no trial running"  # the arm's answer to a stop when it runs no trial
+
+
 @dataclass(frozen=True)
 class Keys:
     """Every key expression of the stack under one prefix (docs/design.md §4)."""
@@ -114,7 +117,8 @@ class Keys:
         return self._k(check_chunk("service", service), "trial")
 
     def stop(self) -> str:
-        """The arm's stop queryable: ends the running trial ("stopped"), whatever it is."""
+        """The arm's stop queryable: ends the running trial ("stopped"); with a run id as its
+        payload, only if the running trial is that attempt."""
         return self._k("arm", "stop")
 
     def trace(self) -> str:

@@ -40,7 +40,7 @@ class Trace:
         """Forget every message of a frame before `seq` (a continuous run keeps a window)."""
         for name in ("frames", "arm", "predictions", "commands"):
             kept = getattr(self, name)
-            del kept[: next((i for i, m in enumerate(kept) if m.seq >= seq), len(kept))]
+            kept[:] = [m for m in kept if m.seq >= seq]
 
     @classmethod
     def of(cls, msg: TrialTrace) -> Trace:

@@ -130,6 +130,9 @@ class StackDriver:
 
     def start(self, spec: TrialSpec) -> TrialSpec:
         """Start one trial on the services; the spec sent (with its fresh attempt id)."""
+        if self.record == "controller" and spec.scenario == "continuous":
+            raise TrialError("a continuous run keeps a window of its trace: record it off the "
+                             "bus (record='bus') or not at all")  # fmt: skip
         spec = msgspec.structs.replace(spec, run=secrets.randbits(63))
         self.spec = spec
         with self._lock:
@@ -145,9 +148,12 @@ class StackDriver:
             self._start(service, spec)
         return spec
 
-    def stop(self) -> str:
-        """Ask the arm to end the running trial now ("stopped"); its answer."""
-        replies = list(self.session.get(self.keys.stop(), timeout=QUERY_TIMEOUT_S))
+    def stop(self, run: int | None = None) -> str:
+        """Ask the arm to end the running trial now ("stopped"), only if it is attempt `run`
+        when given; its answer (NOT_RUNNING: it ran none)."""
+        payload = None if run is None else str(run).encode()
+        replies = list(self.session.get(self.keys.stop(), payload=payload,
+                                        timeout=QUERY_TIMEOUT_S))  # fmt: skip
         if not replies:
             raise TrialError("the arm did not answer the stop (is it running?)")
         reply = replies[0]

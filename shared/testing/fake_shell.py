@@ -103,6 +103,10 @@ class FakeShell:
             return result.finish(result.work())
         return result
 
+    def ask_bytes(self, key: str, payload: bytes) -> Any:
+        """A query on `key` with raw payload bytes (the handler's return value)."""
+        return self.queryables[key](QueryRequest(key, {}, payload))
+
     def tick(self) -> None:
         """Every timer fires once."""
         for timer in self.timers:

@@ -16,17 +16,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
 import msgspec
 
-from slipguard.bus.keys import Keys
+from slipguard.bus.keys import NOT_RUNNING, Keys
 from slipguard.constants import FRAME_DT, NOVEL_OBJECT
 from slipguard.errors import UserError
 from slipguard.experiments.campaigns import trace_arrays
 from slipguard.experiments.stats import exit_timing
-from slipguard.messages import TrialSpec
+from slipguard.messages import TrialResult, TrialSpec
 from slipguard.stack.driver import StackDriver
 from slipguard.tools.bus import add_tool_bus, tool_prefix, tool_session
 from slipguard.tools.demo import DEMO_OBJECTS, success_table
@@ -44,15 +45,27 @@ def _objects(args: argparse.Namespace) -> list[str]:
 
 def specs(args: argparse.Namespace, models: list[str]) -> list[TrialSpec]:
     """The trials asked for: every model x object x trial number, seeded from --seed."""
-    make = plane_trial if args.scenario == "plane" else partner_trial
+    make = partner_trial if args.scenario == "partner" else plane_trial
     settings = {"max_frames": args.max_frames} if args.max_frames else {}
     objects = _objects(args)
-    jobs = [(m, o, k) for m in models for o in objects for k in range(args.trials)]
+    jobs = [(m, o, k) for m in models for o in objects for k in range(args.trials or 1)]
     return [make(i, obj, model, seed=args.seed + k, **settings)
             for i, (model, obj, k) in enumerate(jobs)]  # fmt: skip
 
 
+def _check_continuous(args: argparse.Namespace) -> None:
+    """--continuous options that cannot apply, refused before connecting (one line)."""
+    if args.seconds <= 0 or args.status_every <= 0:
+        raise UserError("--seconds and --status-every must be positive")
+    given = {"--scenario": args.scenario, "--max-frames": args.max_frames, "--out": args.out,
+             "--trials": args.trials}  # fmt: skip
+    if ignored := [flag for flag, value in given.items() if value]:
+        raise UserError(f"--continuous runs one run: {', '.join(ignored)} do not apply")
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.continuous:
+        _check_continuous(args)
     keys = Keys(tool_prefix(args))
     with tool_session(args) as session:
         models = args.model or [c.name for c in list_models(session, keys, timeout=TIMEOUT_S)]
@@ -84,8 +97,6 @@ def run(args: argparse.Namespace) -> int:
 
 def run_continuous(args: argparse.Namespace, session, keys: Keys, models: list[str]) -> int:
     """One continuous run: status lines while it runs, Ctrl-C stops the arm, then a summary."""
-    if args.seconds <= 0 or args.status_every <= 0:
-        raise UserError("--seconds and --status-every must be positive")
     objects = _objects(args)
     if len(objects) != 1:
         raise UserError(f"a continuous run holds one object, not {len(objects)}: --objects X")
@@ -94,25 +105,39 @@ def run_continuous(args: argparse.Namespace, session, keys: Keys, models: list[s
                         f"{', '.join(models)}: name it with --model")  # fmt: skip
     spec = continuous_trial(objects[0], models[0], seed=args.seed, seconds=args.seconds)
     driver = StackDriver(session, keys)
+    result = None
     try:
-        spec = driver.start(spec)
-        print(f"continuous run: {spec.object}, {spec.model}, up to {args.seconds:g} s; Ctrl-C "
-              f"stops it", flush=True)  # fmt: skip
-        result = None
         try:
+            spec = driver.start(spec)
+            print(f"continuous run: {spec.object}, {spec.model}, up to {args.seconds:g} s; "
+                  f"Ctrl-C stops it", flush=True)  # fmt: skip
             while result is None:
                 result = driver.poll(spec, args.status_every)
                 if result is None:
                     print(_status_line(session, keys), flush=True)
         except KeyboardInterrupt:
-            print(f"stopping: {driver.stop()}", flush=True)
-            result = driver.wait(spec, timeout_s=TIMEOUT_S)
+            result = _stop(driver)
     finally:
         driver.close()
+    if result is None:
+        return 1
     print(_status_line(session, keys, result.frames))
     print(f"ended: {result.end}; {'dropped' if result.dropped else 'held'} after "
           f"{result.frames * FRAME_DT:.1f} s ({result.frames} frames)")  # fmt: skip
     return 1 if result.dropped else 0
+
+
+def _stop(driver: StackDriver) -> TrialResult | None:
+    """Ctrl-C: stop this run on the arm and wait for its result (None: the arm had not
+    started it). A second Ctrl-C is ignored meanwhile: the arm must be stopped."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        spec = driver.spec
+        answer = driver.stop(spec.run)
+        print(f"stopping: {answer}", flush=True)
+        return None if answer.startswith(NOT_RUNNING) else driver.wait(spec, timeout_s=TIMEOUT_S)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _status_line(session, keys: Keys, frames: int | None = None) -> str:
@@ -131,12 +156,12 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("trial", help="run trials on a stack that is already up, print results",
                        description=__doc__.split("\n\n", 1)[1])  # fmt: skip
     add_tool_bus(p)
-    p.add_argument("--scenario", choices=("plane", "partner"), default="plane")
+    p.add_argument("--scenario", choices=("plane", "partner"), help="default plane")
     p.add_argument("--objects", help=f"comma-separated objects (default: {','.join(DEMO_OBJECTS)}"
                    f"; continuous: {NOVEL_OBJECT})")  # fmt: skip
     p.add_argument("--model", action="append", help="model to follow, repeatable (default: all "
                    "the predictor serves)")  # fmt: skip
-    p.add_argument("--trials", type=int, default=1, help="trials per object and model")
+    p.add_argument("--trials", type=int, help="trials per object and model (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first trial seed")
     p.add_argument("--max-frames", type=int, help="end each trial after this many frames")
     p.add_argument("--out", type=Path, help="write the TrialResults to this JSON file")

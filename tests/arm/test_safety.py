@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from slipguard.arm.core import PlaneArmCore, PlaneScenario
 from slipguard.arm.safety import CommandGate, MotionLimits, SafetyLimits
 from slipguard.arm.service import ArmService
+from slipguard.bus.keys import NOT_RUNNING
 from slipguard.config.stack import ArmConfig, StackConfig
 from slipguard.constants import FRAME_DT
 from slipguard.messages import ArmState, TrialResult, VelocityCommand
@@ -172,6 +173,18 @@ def test_another_runs_commands_are_refused_even_a_done(arm):
     assert arm.results() == [] and arm.service.core is not None  # the trial goes on
     arm.send(cmd(arm.service.pending, [0.0, 0.0, 0.0], run=7, mode="done"))
     assert [r.end for r in arm.results()] == ["done"]
+
+
+def test_a_stop_ends_only_the_attempt_it_names_and_says_when_none_runs(arm):
+    stop = arm.shell.keys.stop()
+    with pytest.raises(ValueError, match="another attempt \\(run 7\\), not run 8"):
+        arm.shell.ask_bytes(stop, b"8")  # another driver's run: the trial goes on
+    with pytest.raises(ValueError, match="payload is a run id"):
+        arm.shell.ask_bytes(stop, b"seven")
+    assert arm.results() == [] and arm.service.core is not None
+    assert arm.shell.ask_bytes(stop, b"7") == "trial 0 stopped"
+    assert [r.end for r in arm.results()] == ["stopped"]
+    assert arm.shell.ask(stop) == NOT_RUNNING  # nothing left to stop
 
 
 def test_with_no_command_taken_the_arm_stops_and_aborts_the_trial_with_a_reason():

@@ -3,37 +3,69 @@
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
 
-from slipguard.arm.core import PlaneArmCore, PlaneScenario
+from slipguard.arm.core import PlaneArmCore, PlaneScenario, ScenarioCore
 from slipguard.arm.safety import SafetyLimits
-from slipguard.messages import VelocityCommand
+from slipguard.constants import LABEL_SLIP, LABEL_STATIC, SLIP_SPEED_THRESH_M_S
+from slipguard.messages import ContactState, VelocityCommand
+from slipguard.tactile.labels import frame_sliding_speed, slip_onset
 
 
-def _run(core: PlaneArmCore, velocity: list[float], frames: int, after: int) -> None:
-    core.start()
+def _run(core: PlaneArmCore, velocity: list[float], frames: int, after: int) -> np.ndarray:
+    """Step the core; each frame's true sliding speed (m/s)."""
+    contacts = [core.start()[1]]
     for seq in range(frames):
         v = velocity if seq >= after else [0.0, 0.0, 0.0]
-        core.on_command(VelocityCommand(seq=seq, stamp_ns=seq, linear=v, mode="test"))
+        cmd = VelocityCommand(seq=seq, stamp_ns=seq, linear=v, mode="test")
+        contacts.append(core.on_command(cmd)[1])
+    return np.array([frame_sliding_speed(c.normal_force, c.slip_velocity) for c in contacts])
 
 
 def test_a_held_still_pin_never_slides_and_a_drag_along_the_wall_slides_soon():
     scenario = PlaneScenario("box", seed=3)  # a flat face: a round object may roll instead
     still = PlaneArmCore(scenario)
     try:
-        _run(still, [0.0, 0.0, 0.0], scenario.rest_frames + 60, 0)
+        speeds = _run(still, [0.0, 0.0, 0.0], scenario.rest_frames + 60, 0)
         assert still.slide_onset is None and not still.dropped
-        assert len(still.sliding_speeds) == scenario.rest_frames + 61
+        assert np.all(speeds[scenario.rest_frames :] <= SLIP_SPEED_THRESH_M_S)
     finally:
         still.close()
     drag = PlaneArmCore(scenario)
     start = scenario.rest_frames + 20
     try:
-        _run(drag, [0.0, 0.08, 0.0], start + 40, start)  # 8 cm/s along the wall's face
+        speeds = _run(drag, [0.0, 0.08, 0.0], start + 40, start)  # 8 cm/s along the wall
         onset = drag.slide_onset
         assert onset is not None and start <= onset <= start + 15, onset
-        assert np.max(drag.sliding_speeds[onset : onset + 3]) > 5e-3
+        assert np.max(speeds[onset : onset + 3]) > 5e-3
     finally:
         drag.close()
+
+
+class _Recorder(ScenarioCore):
+    """A core without a world: only its frame-by-frame record of the sliding truth."""
+
+    def __init__(self, hold_frame: int) -> None:
+        super().__init__()
+        self.hold_frame = hold_frame
+
+
+def _contact(speed: float) -> ContactState:
+    z = [[0.0, 0.0, 0.0]] * 22
+    return ContactState(seq=0, stamp_ns=0, normal_force=[1.0] * 22, tangential_force=z, point=z,
+                        normal=z, slip_velocity=[[speed, 0.0, 0.0]] * 22,
+                        motor_speed=[0.0] * 22)  # fmt: skip
+
+
+@given(st.lists(st.sampled_from([0.0, 1e-3, 0.02]), max_size=60), st.integers(0, 20))
+def test_the_online_slide_onset_is_the_labels_onset_since_the_hold(speeds, hold_frame):
+    core = _Recorder(hold_frame)
+    for v in speeds:
+        core._recorded((None, _contact(v)))
+    after = np.asarray(speeds[hold_frame:])
+    onset = slip_onset(np.where(after > SLIP_SPEED_THRESH_M_S, LABEL_SLIP, LABEL_STATIC))
+    assert core.slide_onset == (None if onset is None else onset + hold_frame)
 
 
 def test_the_arm_stops_pressing_at_its_force_limit_whatever_it_is_commanded():

@@ -214,3 +214,13 @@ def test_continuous_waits_out_of_contact_and_never_presses_there():
     cmds = run(ctl, [True], pdc=1.0, t0=6)  # contact lost mid-episode: stop pressing, wait
     assert cmds[0].mode == "waiting" and cmds[0].linear == [0.0, 0.0, 0.0]
     assert ctl.stabilizations == 1
+
+
+def test_continuous_ramps_delta_within_each_slip_run_and_restarts_it_in_the_next_episode():
+    ctl = make(delta=0.01, ramp=1.0, delta_max=0.05, continuous=True, no_slip_end_s=0.045)
+    cmds = run(ctl, [True] * 3 + [False] * 6 + [True] * 2)
+    speeds = [float(np.linalg.norm(c.linear)) for c in cmds]
+    assert speeds[:3] == pytest.approx([0.01, 0.02, 0.03])  # delta + ramp x time in slip
+    assert [c.mode for c in cmds[3:9]] == ["stabilize"] * 4 + ["hold"] * 2
+    assert speeds[9:] == pytest.approx([0.01, 0.02])  # a new episode starts from delta again
+    assert ctl.stabilizations == 2

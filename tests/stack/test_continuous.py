@@ -1,10 +1,13 @@
 """A continuous run on a running stack (issue 15): the controller stabilizes whenever slip is
 predicted in contact, with no exit and no end of its own, until the arm is stopped."""
 
+import contextlib
 import os
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -34,34 +37,36 @@ def test_a_continuous_run_on_the_stack_is_the_in_process_run(quick_registry):
     assert [replace(c, run=0) for c in by_seq(got.commands)] == want.commands
 
 
-def test_the_trial_command_runs_continuously_until_ctrl_c_stops_the_arm(quick_registry):
-    with running_stack(quick_registry, "lockstep") as stack:
+def test_the_trial_command_runs_continuously_until_ctrl_c_stops_the_arm(quick_registry, tmp_path):
+    lines: queue.Queue[str] = queue.Queue()
+    err = tmp_path / "stderr.txt"
+    with running_stack(quick_registry, "lockstep") as stack, err.open("w") as err_file:
         tool = subprocess.Popen(
             [sys.executable, "-m", "slipguard", "trial", "--continuous", "--connect",
              stack.plan.endpoint, "--prefix", stack.plan.prefix, "--model", FOLLOWED,
              "--seconds", "3600", "--status-every", "0.5", "--seed", "2"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            stdout=subprocess.PIPE, stderr=err_file, text=True,
         )  # fmt: skip
-        lines = []
+        reader = threading.Thread(target=lambda: [lines.put(ln) for ln in tool.stdout], daemon=True)
+        reader.start()
+        seen: list[str] = []
         try:
-            deadline = time.monotonic() + 600
-            while time.monotonic() < deadline:  # two status lines: it is running
-                line = tool.stdout.readline()
-                if not line:
-                    break
-                lines.append(line)
-                if sum(" mode " in ln for ln in lines) >= 2:
-                    break
+            deadline = time.monotonic() + 600  # a busy machine imports slowly: wait for lines
+            while sum(" mode " in ln for ln in seen) < 2 and time.monotonic() < deadline:
+                with contextlib.suppress(queue.Empty):
+                    seen.append(lines.get(timeout=1.0))
             tool.send_signal(signal.SIGINT)
-            out, err = tool.communicate(timeout=300)
+            tool.wait(timeout=300)
         finally:
             if tool.poll() is None:
                 os.kill(tool.pid, signal.SIGKILL)
+        reader.join(30)
         health = stack.session.get(stack.keys.health("arm"), timeout=10.0)
         arm_state = [r.ok.payload.to_bytes() for r in health if r.ok is not None]
-    text = "".join(lines) + out
-    assert f"continuous run: {NOVEL_OBJECT}, {FOLLOWED}, up to 3600 s" in text, err[-2000:]
-    assert "stopping: trial 0 stopped" in text, err[-2000:]
-    assert "ended: stopped;" in text
-    assert tool.returncode == 0  # held (seed 2 holds the cup for a minute in-process)
+    text = "".join(seen) + "".join(lines.queue)
+    why = err.read_text()[-2000:]
+    assert f"continuous run: {NOVEL_OBJECT}, {FOLLOWED}, up to 3600 s" in text, why
+    assert "stopping: trial 0 stopped" in text, why
+    assert "ended: stopped;" in text, why
+    assert tool.returncode == 0, why  # held (seed 2 holds the cup for a minute in-process)
     assert arm_state and b"trial 0 stopped" in arm_state[0]  # the arm's own last_result
