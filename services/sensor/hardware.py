@@ -17,6 +17,11 @@ the last one (late, duplicated) is dropped and counted late; a seq gap counts th
 driver lost (one that then arrives late is late, not lost); a seq far below the last, or any
 lower seq after a stall, is a restarted driver and the stream goes on from it; no frame for
 `stall_ms` marks the driver stalled until frames come back.
+
+In a trial (a TrialSpec on `<prefix>/sensor/trial`) `TrialClock` numbers the checked frames on
+the arm's frame clock: the real arm publishes its ArmState `seq` 100 times a second from the
+trial's start, and each frame takes the arm's newest seq, so the controller joins frame k with
+the arm's state k. The driver's own seq and stamp keep counting and checking the stream.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
+
+import msgspec
 
 from slipguard.errors import UserError
 from slipguard.messages import BioTacFrame, SensorBaseline
@@ -128,6 +135,42 @@ class FrameStream:
         self.stalled = True
         self.counts.stalls += 1
         return True
+
+
+class TrialClock:
+    """A trial on a streaming sensor: its frames renumbered on the arm's frame clock and tared
+    anew over the trial's first `rest_frames` frames. Pure: arm seqs and frames in.
+
+    The trial's first frame is frame 0 (the controller starts a trial's stream there); after it
+    a frame takes the newest arm seq seen, or the one after the last frame's when the sensor
+    runs ahead of the arm's clock (two frames in one arm period); a frame two ahead is dropped
+    (`ahead`). A sensor slower than the arm leaves a seq without a frame, which the real-time
+    controller skips. Before the arm's frame 0 of this trial (what arrives before it is the
+    previous trial's, in flight) no frame is published."""
+
+    def __init__(self, rest_frames: int) -> None:
+        self.tare = RestTare(rest_frames)
+        self.arm_seq: int | None = None  # the arm's newest frame of this trial
+        self.last: int | None = None  # the seq the last frame was given
+        self.ahead = 0  # frames dropped for running ahead of the arm's clock
+
+    def on_arm(self, seq: int) -> None:
+        if self.arm_seq is None and seq != 0:
+            return  # the previous trial's arm state, still in flight
+        self.arm_seq = seq if self.arm_seq is None else max(self.arm_seq, seq)
+
+    def on_frame(self, frame: BioTacFrame) -> list[BioTacFrame | SensorBaseline]:
+        """The frame on the arm's clock (and the trial's baseline once its rest is in)."""
+        if self.arm_seq is None:
+            return []  # the arm has not started the trial yet
+        seq = 0 if self.last is None else max(self.last + 1, self.arm_seq)
+        if seq > self.arm_seq + 1:
+            self.ahead += 1
+            return []
+        self.last = seq
+        frame = msgspec.structs.replace(frame, seq=seq)
+        baseline = self.tare.push(frame)
+        return [frame] if baseline is None else [frame, baseline]
 
 
 class DriverReader:

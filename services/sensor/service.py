@@ -8,7 +8,10 @@ Sources:
   it. The replay starts once a frame subscriber is there (frames put to nobody are lost).
 - driver: a lab's FrameDriver class (`driver = "module:Class"`, sensor/hardware.py), read on a
   thread; ros2: the frames of `slipguard ros2-bridge` (`<prefix>/bridge/<finger>/frame`). Both
-  are checked: late and duplicated frames dropped, skipped seqs counted, stalls reported.
+  are checked: late and duplicated frames dropped, skipped seqs counted, stalls reported. Out
+  of a trial the frames keep the driver's seq; a TrialSpec query on `<prefix>/sensor/trial`
+  puts them on the arm's frame clock (its ArmState seq, `TrialClock`) and tares them anew
+  until the trial's result: the finger must be out of contact when a trial starts.
 Every way the first `rest_frames` frames are averaged into the rest baseline, published once
 on `<prefix>/sensor/<finger>/baseline` and answered there as a queryable (a restarted
 predictor asks for it).
@@ -28,10 +31,18 @@ from slipguard.bus.service_main import add_service_parser, run_service, service_
 from slipguard.bus.shell import QueryRequest, ServiceShell
 from slipguard.config.files import ConfigError
 from slipguard.config.stack import LOCKSTEP_INBOX, REALTIME_INBOX, SENSOR_SOURCES, StackConfig
-from slipguard.messages import BioTacFrame, ContactState, SensorBaseline, TrialSpec, decode
+from slipguard.messages import (
+    ArmState,
+    BioTacFrame,
+    ContactState,
+    SensorBaseline,
+    TrialResult,
+    TrialSpec,
+    decode,
+)
 from slipguard.sensor.core import RestTare
 from slipguard.sensor.factory import sensor_core
-from slipguard.sensor.hardware import DriverReader, FrameStream, load_driver
+from slipguard.sensor.hardware import DriverReader, FrameStream, TrialClock, load_driver
 
 log = logging.getLogger("slipguard.sensor")
 REPLAY_BATCH = 50  # frames published per loop pass when replaying as fast as possible
@@ -51,6 +62,7 @@ class SensorService:
         self.probe = None  # replay: a publisher that tells when a frame subscriber appears
         shell.queryable(self.key_baseline, self.on_baseline_query)
         self.reader: DriverReader | None = None
+        self.clock: TrialClock | None = None  # streaming a driver: the running trial's clock
         if self.config.source == "sim":
             # every contact is one frame of the stream, in either clock: the features downstream
             # need them all, and a frame costs far less than a period, so a stall drains fast
@@ -62,15 +74,22 @@ class SensorService:
             self.start_replay()
         else:
             self.start_stream(keys.bridge_frame(finger))
+            shell.queryable(keys.trial("sensor"), self.on_trial)
+            shell.subscribe(keys.arm_state(), ArmState, self.on_arm, capacity=REALTIME_INBOX)
+            shell.subscribe(keys.trial_result(), TrialResult, self.on_result)
 
     # --- sim ----------------------------------------------------------------------------------
     def on_trial(self, req: QueryRequest) -> TrialSpec:
-        """A new trial: a fresh simulated sensor seeded for it, no baseline until its rest."""
+        """A new trial: a fresh simulated sensor seeded for it (or, streaming a driver, its
+        frames on the arm's clock), no baseline until its rest."""
         if req.payload is None:
             raise ValueError("a trial query needs a TrialSpec payload")
         spec = decode(TrialSpec, req.payload)
         c = self.config
-        self.core = sensor_core(spec, c.sensor_seed, rest_frames=c.rest_frames)
+        if c.source == "sim":
+            self.core = sensor_core(spec, c.sensor_seed, rest_frames=c.rest_frames)
+        else:
+            self.clock = TrialClock(c.rest_frames)
         self.baseline, self.started, self.run = None, False, spec.run
         self.shell.state["trial"] = str(spec.trial)
         return spec
@@ -113,6 +132,17 @@ class SensorService:
         self.shell.every(c.stall_ms / 4e3, self.check_stall, name="driver-stall")
         self.shell.state["driver"] = "waiting"
 
+    def on_arm(self, state: ArmState) -> None:
+        if self.clock is not None:
+            self.clock.on_arm(state.seq)
+
+    def on_result(self, result: TrialResult) -> None:
+        """The trial ended: frames go back to the driver's own seq."""
+        if self.clock is not None and result.run == self.run:
+            self.shell.state["ahead"] = str(self.clock.ahead)
+            self.clock = None
+            self.shell.state["trial"] = "-"
+
     def on_driver_frame(self, frame: BioTacFrame) -> None:
         try:  # a lab's driver builds frames in code: every constraint checked here, once
             frame = msgspec.convert(msgspec.to_builtins(frame), BioTacFrame)
@@ -121,10 +151,11 @@ class SensorService:
             return
         before = replace(self.stream.counts)
         for msg in self.stream.on_frame(frame, time.monotonic_ns()):
-            if isinstance(msg, SensorBaseline):
-                self.publish_baseline(msg)
-            else:
-                self.shell.publish(self.key_frame, msg)
+            if self.clock is None:
+                self.publish_stream(msg)
+            elif isinstance(msg, BioTacFrame):
+                for trial_msg in self.clock.on_frame(msg):
+                    self.publish_stream(trial_msg)
         counts = self.stream.counts
         if counts.late > before.late:
             self.shell.count_late(self.key_frame)
@@ -133,6 +164,12 @@ class SensorService:
             log.warning("driver skipped %d frame(s) before seq %d", counts.lost - before.lost,
                         frame.seq)  # fmt: skip
         self._show_stream()
+
+    def publish_stream(self, msg: BioTacFrame | SensorBaseline) -> None:
+        if isinstance(msg, SensorBaseline):
+            self.publish_baseline(msg)
+        else:
+            self.shell.publish(self.key_frame, msg)
 
     def check_stall(self) -> None:
         was = self.stream.stalled

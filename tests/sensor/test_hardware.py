@@ -8,11 +8,19 @@ import time
 
 import pytest
 import zenoh
+from hypothesis import given
+from hypothesis import strategies as st
 from test_sensor_service import FINGER, REST, WAIT_S, Listener, Sensor, wait_until
 
 from slipguard.bus.health import Health
-from slipguard.messages import SensorBaseline, decode
-from slipguard.sensor.hardware import DriverError, DriverReader, FrameStream, load_driver
+from slipguard.messages import BioTacFrame, SensorBaseline, decode
+from slipguard.sensor.hardware import (
+    DriverError,
+    DriverReader,
+    FrameStream,
+    TrialClock,
+    load_driver,
+)
 from slipguard.testing.flaky_driver import FlakyDriver
 from slipguard.testing.heartbeat import rest_frame
 
@@ -29,6 +37,48 @@ def test_the_stream_drops_late_and_repeated_frames_and_counts_skipped_ones():
     assert sum(isinstance(m, SensorBaseline) for msgs in out for m in msgs) == 1
     c = stream.counts
     assert (c.taken, c.late, c.lost) == (6, 2, 0)  # 3 came late (after 4): late, not lost
+
+
+def test_a_trials_frames_go_on_the_arms_clock_from_its_frame_0_tared_anew():
+    clock = TrialClock(rest_frames=2)
+    clock.on_arm(57)  # the previous trial's arm state, still in flight
+    assert clock.on_frame(rest_frame(900, 9000)) == []  # the arm has not started this trial
+    clock.on_arm(0)
+    out = [clock.on_frame(rest_frame(901, 9010))]
+    clock.on_arm(1)
+    clock.on_arm(2)  # a slow sensor: the arm's frame 1 gets no BioTac frame
+    out.append(clock.on_frame(rest_frame(902, 9020)))
+    out.append(clock.on_frame(rest_frame(903, 9030)))  # ahead by one: the arm's next frame
+    out.append(clock.on_frame(rest_frame(904, 9040)))  # two ahead: dropped
+    frames = [m for msgs in out for m in msgs if not isinstance(m, SensorBaseline)]
+    assert [f.seq for f in frames] == [0, 2, 3]
+    assert [f.stamp_ns for f in frames] == [9010, 9020, 9030]  # the driver's stamps kept
+    assert clock.ahead == 1
+    assert isinstance(out[1][-1], SensorBaseline) and out[1][-1].frames == 2  # this trial's rest
+
+
+@given(
+    st.lists(
+        st.one_of(
+            st.tuples(st.just("arm"), st.integers(0, 50)),
+            st.tuples(st.just("frame"), st.integers(0, 10**6)),
+        ),
+        max_size=80,
+    )
+)
+def test_a_trials_frame_seqs_rise_and_never_lead_the_arm_by_more_than_one(events):
+    clock, arm_seen, seqs = TrialClock(rest_frames=1), None, []
+    for kind, value in events:
+        if kind == "arm":
+            clock.on_arm(value)
+            if arm_seen is not None or value == 0:
+                arm_seen = value if arm_seen is None else max(arm_seen, value)
+        else:
+            for m in clock.on_frame(rest_frame(value, 0)):
+                if isinstance(m, BioTacFrame):
+                    seqs.append(m.seq)
+                    assert m.seq <= arm_seen + 1
+    assert seqs == sorted(set(seqs)) and (not seqs or seqs[0] == 0)
 
 
 def test_a_driver_whose_seq_starts_over_is_followed_not_silenced():
