@@ -67,6 +67,8 @@ def test_a_trial_runs_on_a_real_rig_with_the_drivers_frames_on_the_arms_clock(
         robot, hand = Robot(session), Hand(session)
         try:
             twists = Collected(session, keys.arm_twist("index"))
+            servo = Collected(session, topic_key(0, "servo_node/delta_twist_cmds",
+                                                 t.TWIST_STAMPED))  # fmt: skip
             wait_for_tokens(session, 4)
             for name in SERVICES:
                 wait_alive(session, keys.alive(name))
@@ -79,6 +81,7 @@ def test_a_trial_runs_on_a_real_rig_with_the_drivers_frames_on_the_arms_clock(
             sensor = decode(Health, next(iter(session.get(keys.health("sensor"), timeout=10.0)))
                             .ok.payload.to_bytes())  # fmt: skip
             out = [decode(VelocityCommand, p) for p, _ in twists.items]
+            at_servo = len(servo.items)
             driver.close()  # its recording ends with the trial
             running = StackDriver(session, keys)  # a continuous run, stopped by the operator
             cont = running.start(continuous_trial("box", PREDICTOR, seed=0, seconds=3600.0))
@@ -106,6 +109,7 @@ def test_a_trial_runs_on_a_real_rig_with_the_drivers_frames_on_the_arms_clock(
         "refused_idle"
     ), arm.state
     assert {c.mode for c in out if c.run == result.run} >= {"waiting"}  # taken by the arm
+    assert at_servo >= 300  # TwistStamped reached the servo every 10 ms, the trial's included
     assert sensor.state["trial"] == "-"  # the result ended the trial clock
     assert (stopped.end, stopped.run) == ("stopped", cont.run) and stopped.frames > 50
     assert all(p.returncode == 0 for p in procs), [log[-1500:] for log in logs]
