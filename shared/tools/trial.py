@@ -18,6 +18,7 @@ import argparse
 import json
 import signal
 import sys
+import time
 from pathlib import Path
 
 import msgspec
@@ -108,13 +109,13 @@ def run_continuous(args: argparse.Namespace, session, keys: Keys, models: list[s
     result = None
     try:
         try:
-            spec = driver.start(spec)
+            spec, started = driver.start(spec), time.monotonic()
             print(f"continuous run: {spec.object}, {spec.model}, up to {args.seconds:g} s; "
                   f"Ctrl-C stops it", flush=True)  # fmt: skip
             while result is None:
                 result = driver.poll(spec, args.status_every)
                 if result is None:
-                    print(_status_line(session, keys), flush=True)
+                    print(_status_line(session, keys, started=started), flush=True)
         except KeyboardInterrupt:
             result = _stop(driver)
     finally:
@@ -140,14 +141,17 @@ def _stop(driver: StackDriver) -> TrialResult | None:
         signal.signal(signal.SIGINT, previous)
 
 
-def _status_line(session, keys: Keys, frames: int | None = None) -> str:
-    """Where the run is: the arm's frame, the controller's mode and its stabilizations."""
+def _status_line(session, keys: Keys, frames: int | None = None, started: float = 0.0) -> str:
+    """Where the run is: its time (the simulated arm's frame; a real arm's: since `started`),
+    the controller's mode and its stabilizations."""
     ctl, arm = service_health(session, keys, "controller"), service_health(session, keys, "arm")
     if frames is None:
-        frame = arm.state.get("frame", "-") if arm else "?"
-        frames = int(frame) if frame.isdigit() else 0
+        frame = arm.state.get("frame", "") if arm else ""
+        seconds = int(frame) * FRAME_DT if frame.isdigit() else time.monotonic() - started
+    else:
+        seconds = frames * FRAME_DT
     state = ctl.state if ctl else {}
-    return (f"{frames * FRAME_DT:8.1f} s  mode {state.get('mode', '?')}, stabilized "
+    return (f"{seconds:8.1f} s  mode {state.get('mode', '?')}, stabilized "
             f"{state.get('stabilizations', '0')} times")  # fmt: skip
 
 
