@@ -37,14 +37,17 @@ def test_a_continuous_run_on_the_stack_is_the_in_process_run(quick_registry):
     assert [replace(c, run=0) for c in by_seq(got.commands)] == want.commands
 
 
+@pytest.mark.realtime
 def test_the_trial_command_runs_continuously_until_ctrl_c_stops_the_arm(quick_registry, tmp_path):
+    """In real time: the stop must come before the partner lets the cup fall (17-28 s into
+    a run for seeds 0-5 in-process), however slowly this machine answers; lockstep would race."""
     lines: queue.Queue[str] = queue.Queue()
     err = tmp_path / "stderr.txt"
-    with running_stack(quick_registry, "lockstep") as stack, err.open("w") as err_file:
+    with running_stack(quick_registry, "realtime") as stack, err.open("w") as err_file:
         tool = subprocess.Popen(
             [sys.executable, "-m", "slipguard", "trial", "--continuous", "--connect",
              stack.plan.endpoint, "--prefix", stack.plan.prefix, "--model", FOLLOWED,
-             "--seconds", "3600", "--status-every", "0.5", "--seed", "2"],
+             "--seconds", "3600", "--status-every", "0.5", "--seed", "5"],
             stdout=subprocess.PIPE, stderr=err_file, text=True,
         )  # fmt: skip
         reader = threading.Thread(target=lambda: [lines.put(ln) for ln in tool.stdout], daemon=True)
@@ -52,7 +55,7 @@ def test_the_trial_command_runs_continuously_until_ctrl_c_stops_the_arm(quick_re
         seen: list[str] = []
         try:
             deadline = time.monotonic() + 600  # a busy machine imports slowly: wait for lines
-            while sum(" mode " in ln for ln in seen) < 2 and time.monotonic() < deadline:
+            while not any(" mode " in ln for ln in seen) and time.monotonic() < deadline:
                 with contextlib.suppress(queue.Empty):
                     seen.append(lines.get(timeout=1.0))
             tool.send_signal(signal.SIGINT)
@@ -68,5 +71,5 @@ def test_the_trial_command_runs_continuously_until_ctrl_c_stops_the_arm(quick_re
     assert f"continuous run: {NOVEL_OBJECT}, {FOLLOWED}, up to 3600 s" in text, why
     assert "stopping: trial 0 stopped" in text, why
     assert "ended: stopped;" in text, why
-    assert tool.returncode == 0, why  # held (seed 2 holds the cup for a minute in-process)
+    assert tool.returncode == 0, why  # held: stopped before the cup fell
     assert arm_state and b"trial 0 stopped" in arm_state[0]  # the arm's own last_result
