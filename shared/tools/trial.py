@@ -8,7 +8,8 @@ serves.
 
 With --continuous, one run as a rig runs all day: the controller stabilizes whenever slip is
 predicted in contact (no exit, no end of its own), a status line every --status-every seconds,
-until --seconds have passed, the object fell, or Ctrl-C (the arm is stopped and brakes to zero).
+until --seconds have passed, the object fell, or Ctrl-C or SIGTERM (the arm is stopped and
+brakes to zero).
 On the simulated rig a partner moves the object against the finger (§3.7's scene).
 """
 
@@ -107,6 +108,7 @@ def run_continuous(args: argparse.Namespace, session, keys: Keys, models: list[s
     spec = continuous_trial(objects[0], models[0], seed=args.seed, seconds=args.seconds)
     driver = StackDriver(session, keys)
     result = None
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         try:
             spec, started = driver.start(spec), time.monotonic()
@@ -120,6 +122,8 @@ def run_continuous(args: argparse.Namespace, session, keys: Keys, models: list[s
             result = _stop(driver)
     finally:
         driver.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     if result is None:
         return 1
     print(_status_line(session, keys, result.frames))
@@ -128,17 +132,24 @@ def run_continuous(args: argparse.Namespace, session, keys: Keys, models: list[s
     return 1 if result.dropped else 0
 
 
+def _interrupt(_signum: int, _frame: object) -> None:
+    """Ctrl-C or SIGTERM stop the run, even where SIGINT was inherited ignored (a script's
+    background job)."""
+    raise KeyboardInterrupt
+
+
 def _stop(driver: StackDriver) -> TrialResult | None:
     """Ctrl-C: stop this run on the arm and wait for its result (None: the arm had not
     started it). A second Ctrl-C is ignored meanwhile: the arm must be stopped."""
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignored = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         spec = driver.spec
         answer = driver.stop(spec.run)
         print(f"stopping: {answer}", flush=True)
         return None if answer.startswith(NOT_RUNNING) else driver.wait(spec, timeout_s=TIMEOUT_S)
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in ignored.items():
+            signal.signal(sig, handler)
 
 
 def _status_line(session, keys: Keys, frames: int | None = None, started: float = 0.0) -> str:

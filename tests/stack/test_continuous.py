@@ -49,7 +49,8 @@ def test_the_trial_command_runs_continuously_until_ctrl_c_stops_the_arm(quick_re
              stack.plan.endpoint, "--prefix", stack.plan.prefix, "--model", FOLLOWED,
              "--seconds", "3600", "--status-every", "0.5", "--seed", "5"],
             stdout=subprocess.PIPE, stderr=err_file, text=True,
-        )  # fmt: skip
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as a script's
+        )  # fmt: skip  # background job inherits it: the tool must still take Ctrl-C
         reader = threading.Thread(target=lambda: [lines.put(ln) for ln in tool.stdout], daemon=True)
         reader.start()
         seen: list[str] = []
