@@ -9,6 +9,7 @@ random rotations; every command steps one frame from frame 0 on.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,6 +58,7 @@ class ScenarioCore:
         self._frames = 0  # frames recorded so far
         self._run_start: int | None = None  # first frame of the current run of true sliding
         self._onset: int | None = None  # slide_onset, once found (kept online: no per-frame list)
+        self.press_cuts = 0  # frames the press limit cut or reversed the command
 
     def close(self) -> None:
         self.world.close()
@@ -76,17 +78,30 @@ class ScenarioCore:
     def press_limited(self, v: np.ndarray) -> np.ndarray:
         """`v` with its pressing part cut to what one frame can add below the force limit:
         (limit - F) / (k dt), k the tangent stiffness of the tip law in series with the
-        touched object; nothing once F is at the limit, and under a servo lag less (or a
-        backing-off command) while the arm still carries its last pressing motion."""
+        touched object; under a servo lag less while the arm still carries its last pressing
+        motion. Above the limit (motion across the normal can wedge the object and load the
+        tip) the arm backs off along the normal (World.back_off_speed), never faster than the
+        speed limit, whatever else it is commanded: the limit bounds the force, not only the
+        command."""
         n = self.world.press_direction()
         if n is None:
             return v
         force = self.world.normal_force()
         k = series(self.world.tip_law.tangent(force), self.world.spec.stiffness_n_per_m)
-        allowed = max(0.0, self.limits.max_press_force_n - force) / (k * FRAME_DT)
-        allowed = self.world.press_cap(n, allowed)  # a lagged arm still moves as it did
+        room = (self.limits.max_press_force_n - force) / k  # indentation (m) left to the limit
+        if room >= 0.0:
+            allowed = self.world.press_cap(n, room / FRAME_DT)  # a lagged arm moves as it did
+        else:  # stop what a lag still carries into it (never press), and back off the excess
+            allowed = min(self.world.press_cap(n, 0.0), 0.0) - self.world.back_off_speed(-room)
+        allowed = max(allowed, -self.limits.max_speed_m_s)
         pressing = float(v @ n)
-        return v if pressing <= allowed else v - (pressing - allowed) * n
+        if pressing <= allowed:
+            return v
+        self.press_cuts += 1
+        across = v - pressing * n  # within the speed limit (MotionLimits); shrink it so that
+        room = self.limits.max_speed_m_s**2 - allowed**2  # backing off keeps the total within
+        scale = min(1.0, math.sqrt(max(room, 0.0)) / max(float(np.linalg.norm(across)), 1e-12))
+        return allowed * n + scale * across
 
     @property
     def slide_onset(self) -> int | None:

@@ -31,6 +31,7 @@ class ServoLag:
     def __init__(self, tau: float = SERVO_TIME_CONSTANT_S, dt: float = FRAME_DT) -> None:
         if not (math.isfinite(tau) and tau > 0.0):
             raise ValueError(f"servo time constant must be a positive number of s, got {tau!r}")
+        self.tau = tau
         self._decay = math.exp(-dt / tau)
         self._spread = tau * (1.0 - self._decay)  # integral of exp(-t/tau) over the frame
         self._dt = dt

@@ -396,6 +396,13 @@ class World:
             return speed
         return self._servo.command_cap(axis, speed * FRAME_DT)
 
+    def back_off_speed(self, excess: float) -> float:
+        """Speed (m/s) that backs the tip out of `excess` m of indentation: within a frame,
+        or for a lagged arm over twice its time constant (a well-damped retreat: the lag-
+        compensated one-frame retreat of press_cap overshoots and lets go of the object)."""
+        settle = FRAME_DT if self._servo is None else max(FRAME_DT, 2.0 * self._servo.tau)
+        return excess / settle
+
     def step(
         self,
         linear_velocity: Sequence[float],

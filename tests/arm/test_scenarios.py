@@ -96,3 +96,57 @@ def test_the_arm_stops_pressing_at_its_force_limit_whatever_it_is_commanded(phys
     _, limited = forces[None]
     assert free > 2 * pinned  # 2 cm pressed into a stiff box: far past the pin
     assert limited < 1.2 * pinned * 1.1  # the pressing cut to what one frame may add
+
+
+SOFT_LAGGED = RigPhysics(tip_law="biotac-fem", servo_lag_s=0.05)
+
+
+def _tilted_press(core: PlaneArmCore, tilt_deg: float, speed: float = 0.02) -> list[float]:
+    """Command `speed` along the press direction tilted `tilt_deg` up the wall (a normal
+    estimated off the true one) every frame after the pin; the normal force of each frame."""
+    t, forces = np.radians(tilt_deg), []
+    for seq in range(core.scenario.rest_frames + 300):
+        v = np.zeros(3)
+        n = core.world.press_direction()
+        if seq > core.scenario.rest_frames and n is not None:
+            side = np.cross(n, [0.0, 0.0, 1.0])
+            up = np.cross(side / np.linalg.norm(side), n)
+            v = speed * (np.cos(t) * n + np.sin(t) * up)
+        core.on_command(VelocityCommand(seq=seq, stamp_ns=seq, linear=v.tolist(), mode="t"))
+        forces.append(core.world.normal_force())
+        assert np.linalg.norm(core.motion.twist[:3]) <= core.limits.max_speed_m_s + 1e-12
+    return forces[core.scenario.rest_frames + 2 :]
+
+
+@pytest.mark.parametrize("physics", [RigPhysics(), SOFT_LAGGED], ids=["default", "soft-lagged"])
+@pytest.mark.parametrize("obj", ["cup", "tape"])
+def test_a_press_across_the_normal_never_loads_the_tip_past_the_limit(physics, obj):
+    """Pressing 30 degrees off the normal drags the object up the wall and wedges it: before
+    the arm backed off above its limit, the tip's force grew to 17-28 N against 10 N."""
+    core = PlaneArmCore(PlaneScenario(obj, seed=3, physics=physics))
+    core.start()
+    forces = _tilted_press(core, tilt_deg=30.0)
+    core.close()
+    limit = core.limits.max_press_force_n
+    assert max(forces) > 0.9 * limit  # it did press up to the limit
+    assert max(forces) < 1.15 * limit  # and no further (a lagged arm overshoots a little)
+    assert core.press_cuts > 100
+
+
+@pytest.mark.parametrize("physics", [RigPhysics(), SOFT_LAGGED], ids=["default", "soft-lagged"])
+def test_an_object_pinned_above_the_limit_is_eased_to_it_before_the_exit_and_kept(physics):
+    """The watering can is pinned at 3x its hold force (14.7 N), above the arm's 10 N: the arm
+    backs off to the limit within the settle before the exit, without letting go."""
+    scenario = PlaneScenario("watering_can", seed=3, physics=physics)
+    core = PlaneArmCore(scenario)
+    core.start()
+    forces = []
+    for seq in range(scenario.rest_frames + 50):  # the campaigns' 0.5 s settle
+        core.on_command(VelocityCommand(seq=seq, stamp_ns=seq, linear=[0.0] * 3, mode="t"))
+        forces.append(core.world.normal_force())
+    hold, dropped = core.world.spec.hold_force_n, core.dropped
+    core.close()
+    assert core.pinned_force > 1.4 * core.limits.max_press_force_n
+    held = np.array(forces[-20:])
+    assert held.max() <= 1.02 * core.limits.max_press_force_n
+    assert held.min() > hold and not dropped
