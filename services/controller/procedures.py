@@ -103,7 +103,8 @@ class CollectionProcedure:
             return self._rest_step(raw)
         tared = raw - self.baseline
         pdc = tared[X_PDC]
-        self._update_normal(raw, tip_orientation)
+        if pdc >= P_THRESH_COUNTS:  # out of contact the electrodes' "normal" is their noise
+            self._update_normal(raw, tip_orientation)
         if self.phase == Phase.APPROACH:
             return self._approach_step(pdc)
         if self.phase == Phase.SURVEY:

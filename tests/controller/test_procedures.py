@@ -97,3 +97,15 @@ def test_a_target_never_reached_retreats_after_the_approach_timeout():
     assert proc.phase == Phase.RETREAT and not proc.reached_target
     with pytest.raises(ValueError, match="procedure"):
         ProcedurePlan("wiggle", target_pdc=50.0)
+
+
+@given(st.lists(st.floats(-3.0, 3.0), min_size=19, max_size=19), st.floats(0.0, 7.9))
+def test_electrode_noise_out_of_contact_does_not_steer_the_approach(noise, pdc):
+    """Rest noise can sum past the normal estimate's 5 counts (16% of pre-contact frames in a
+    quick collection): below the contact threshold the approach keeps its direction."""
+    proc = CollectionProcedure(ProcedurePlan("static", target_pdc=50.0))
+    run(proc, [0.0] * proc.plan.rest_frames)
+    x = raw(pdc)
+    x[:19] -= np.abs(noise) + 1.0  # every electrode "responds": a normal estimate exists
+    v = proc.step(x, IDENTITY)
+    np.testing.assert_allclose(v / np.linalg.norm(v), DOWN, atol=1e-12)

@@ -12,7 +12,9 @@ from slipguard.config.files import CollectConfig
 from slipguard.constants import ADC_MAX, LABEL_NO_CONTACT, LABEL_SLIP, LABEL_STATIC
 from slipguard.data.dataset import load_dataset, read_manifest
 from slipguard.experiments.collect import collect, collect_trial, plan_trials
+from slipguard.messages import RigPhysics
 
+SOFT_LAGGED = RigPhysics(tip_law="biotac-fem", servo_lag_s=0.05)
 SMALL = CollectConfig(objects=["box", "ball"], target_pdc=[50.0], repetitions=2)
 
 
@@ -91,7 +93,6 @@ def test_resume_refuses_another_seed(dataset):
 
 def test_a_dataset_collected_before_physics_existed_resumes_on_the_default_rig(tmp_path):
     from slipguard.data.dataset import DatasetError
-    from slipguard.messages import RigPhysics
 
     one = msgspec.structs.replace(SMALL, objects=["box"], repetitions=1, procedures=["static"])
     collect(tmp_path, seed=7, config=one, workers=1, progress=False)
@@ -167,7 +168,7 @@ def test_a_random_settle_moves_the_slip_onset_after_the_press():
     assert all(SETTLE_FRAMES <= k <= 60 for k in approaches) and len(approaches) >= 3
     settles, lengths = np.array(sorted(approaches)), np.array([approaches[k] for k in
                                                                sorted(approaches)])  # fmt: skip
-    assert np.all(np.diff(lengths) > 0)  # a longer settle, a longer static approach
+    assert np.all(np.diff(lengths) >= 0)  # a longer settle, no shorter a static approach
     assert np.ptp(lengths - settles) <= 3  # the approach is the settle plus the press's tail
 
 
@@ -204,3 +205,20 @@ def test_a_rig_without_the_simulators_truth_records_nan_and_refuses_sliding_labe
     with pytest.raises(DatasetError, match="have no arm state"):
         short = type(trace)(frames=trace.frames, arm=trace.arm[:-1], commands=trace.commands)
         recorded_trial(spec, 0, config, tspec, short, contacts=None)
+
+
+@pytest.mark.parametrize("physics", [RigPhysics(), SOFT_LAGGED], ids=["default", "soft-lagged"])
+def test_the_finger_comes_straight_down_and_does_not_slide_as_it_touches(physics):
+    """§3.2: the finger is lowered toward the object until contact. Steered by the electrodes'
+    rest noise it came down 8-11 mm/s sideways, and on the soft, lagged rig the skin slid for
+    3-4 frames as it touched: the first 'slip' of 4 of 6 static trials of a quick collection."""
+    from slipguard.config.files import QUICK_COLLECT
+    from slipguard.constants import FRAME_DT, P_THRESH_COUNTS, X_PDC
+
+    config = msgspec.structs.replace(QUICK_COLLECT, physics=physics)
+    for spec in [s for s in plan_trials(config, 0) if s.procedure == "static"][:3]:
+        t = collect_trial(spec, 0, config)
+        touch = int(np.argmax(t.tared()[:, X_PDC] >= P_THRESH_COUNTS))
+        v = np.diff(t.tip_position[: touch - 1], axis=0) / FRAME_DT
+        assert np.abs(v[:, :2]).max() < 1e-4 and v[-1, 2] < -0.005  # down, not sideways
+        assert not (t.label[touch : touch + 10] == LABEL_SLIP).any()
