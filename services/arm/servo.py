@@ -8,9 +8,10 @@ position loop gain 1, "industrial robots"); the PA-10's own servo figures were n
 SERVO_TIME_CONSTANT_S = 1 / 20 s sits where both ranges overlap.
 
 A trial's `physics.servo_lag_s` (World(servo_lag_s=...)) puts every command through it. It is
-off by default: with the default Hertz tip, the collection's pressure loop (gains tuned for an
-arm that tracks at once) overshoots and the 20-count targets are not held; with the softer
-FE tip (`tip_law = "biotac-fem"`) the same loop reaches every target (issue 12 notes).
+off by default: the collection's pressure loop (gains for an arm that tracks at once) rings
+through the lag. With the default Hertz tip no static trial of a quick collection settles on
+its target; with the softer FE tip (`tip_law = "biotac-fem"`) the 20-count targets do, but only
+2 of 6 at 150 counts (issue 12 notes: a guarded approach and a contact gain for the lag).
 """
 
 from __future__ import annotations

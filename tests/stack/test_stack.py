@@ -147,7 +147,10 @@ def test_swap_mid_trial_answers_every_frame_once_and_refuses_bad_models(models):
             single_onnx,
         ),
     }
-    spec = plane_trial(0, "tape", FOLLOWED, seed=5, max_frames=700)  # in contact 7 s
+    # no exit: the tape stays pinned and in contact for the whole 7 s, whatever the models
+    # say (an exit made it a chaotic trial that a change of the rig could end early)
+    spec = replace(plane_trial(0, "tape", FOLLOWED, seed=5, max_frames=700),
+                   exit_velocity=[0.0, 0.0, 0.0], no_slip_end_s=7.0)  # fmt: skip
     seen: list[SlipPrediction] = []
     with running_stack(registry, "lockstep") as stack:
         keys = stack.keys
