@@ -58,7 +58,6 @@ class ScenarioCore:
         self._frames = 0  # frames recorded so far
         self._run_start: int | None = None  # first frame of the current run of true sliding
         self._onset: int | None = None  # slide_onset, once found (kept online: no per-frame list)
-        self.press_cuts = 0  # frames the press limit cut or reversed the command
 
     def close(self) -> None:
         self.world.close()
@@ -97,7 +96,7 @@ class ScenarioCore:
         pressing = float(v @ n)
         if pressing <= allowed:
             return v
-        self.press_cuts += 1
+        self.motion.count("press_force")  # reported with the other limits (`limited`)
         across = v - pressing * n  # within the speed limit (MotionLimits); shrink it so that
         room = self.limits.max_speed_m_s**2 - allowed**2  # backing off keeps the total within
         scale = min(1.0, math.sqrt(max(room, 0.0)) / max(float(np.linalg.norm(across)), 1e-12))

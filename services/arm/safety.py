@@ -117,14 +117,15 @@ class MotionLimits:
         self.twist = np.concatenate([v, w])
         return v.copy(), w
 
-    def _count(self, what: str) -> None:
+    def count(self, what: str) -> None:
+        """One more frame cut by the limit `what` (the press limit counts its own here)."""
         self.cut[what] = self.cut.get(what, 0) + 1
 
     def _finite(self, x: np.ndarray, what: str) -> np.ndarray:
         x = np.asarray(x, float)
         if np.all(np.isfinite(x)):
             return x
-        self._count(what)
+        self.count(what)
         return np.zeros(3)
 
     @staticmethod
@@ -144,7 +145,7 @@ class MotionLimits:
         n = float(np.linalg.norm(x))
         if n <= cap:
             return x
-        self._count(what)
+        self.count(what)
         return x * (cap / n)
 
     def _in_workspace(self, v: np.ndarray, tip: np.ndarray) -> np.ndarray:
@@ -157,7 +158,7 @@ class MotionLimits:
         reach = float(np.linalg.norm(end))
         if reach <= limit:
             return v
-        self._count("workspace")
+        self.count("workspace")
         return (end * (limit / reach) - offset) / FRAME_DT
 
 

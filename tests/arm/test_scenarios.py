@@ -130,7 +130,7 @@ def test_a_press_across_the_normal_never_loads_the_tip_past_the_limit(physics, o
     limit = core.limits.max_press_force_n
     assert max(forces) > 0.9 * limit  # it did press up to the limit
     assert max(forces) < 1.15 * limit  # and no further (a lagged arm overshoots a little)
-    assert core.press_cuts > 100
+    assert core.motion.cut["press_force"] > 100  # counted as the arm's other limits are
 
 
 @pytest.mark.parametrize("physics", [RigPhysics(), SOFT_LAGGED], ids=["default", "soft-lagged"])
