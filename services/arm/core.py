@@ -98,8 +98,8 @@ class ScenarioCore:
             return v
         self.motion.count("press_force")  # reported with the other limits (`limited`)
         across = v - pressing * n  # within the speed limit (MotionLimits); shrink it so that
-        room = self.limits.max_speed_m_s**2 - allowed**2  # backing off keeps the total within
-        scale = min(1.0, math.sqrt(max(room, 0.0)) / max(float(np.linalg.norm(across)), 1e-12))
+        spare = self.limits.max_speed_m_s**2 - allowed**2  # backing off keeps the total within
+        scale = min(1.0, math.sqrt(max(spare, 0.0)) / max(float(np.linalg.norm(across)), 1e-12))
         return allowed * n + scale * across
 
     @property

@@ -9,7 +9,7 @@ Two pure parts, no I/O, no clock (the arm service and the in-process runner shar
   and an angular speed, its change per frame to an acceleration and an angular acceleration
   (so a real arm is never told to spin up or stop turning at once), and motion that would leave
   the trial's workspace (a sphere around the tip's position at the trial's start) is cut at
-  the border, after the acceleration limit (a hard stop there, as at the press limit).
+  the border, after the acceleration limit (a hard stop there).
   Non-finite commands become zero velocity.
 
 The speed limit is ISO 10218-1's reduced speed for collaborative operation (250 mm/s at the
@@ -37,7 +37,7 @@ from slipguard.messages import TrialSpec, VelocityCommand
 class SafetyLimits:
     """The arm's limits; set from the arm's config (`ArmConfig`), never by the controller."""
 
-    max_press_force_n: float = PRESS_LIMIT_N  # the pressing part is cut at this normal force
+    max_press_force_n: float = PRESS_LIMIT_N  # no pressing at this normal force, backing off above
     max_speed_m_s: float = ISO_10218_REDUCED_SPEED_M_S
     max_accel_m_s2: float = 20.0
     max_angular_rad_s: float = 1.0

@@ -115,8 +115,8 @@ class ArmConfig(_Section, frozen=True, kw_only=True):
     """The arm service: the pybullet stand-in, and the limits it keeps whatever the controller
     sends (services/arm/safety.py)."""
 
-    # N: the arm drops the pressing part of any command at this normal force; default: twice
-    # the heaviest hold force
+    # N: at this normal force the arm stops pressing, above it backs off along the normal;
+    # default: twice the heaviest hold force (below an object's hold force it lets go of it)
     max_press_force_n: Annotated[float, Meta(gt=0.0)] = PRESS_LIMIT_N
     max_speed_m_s: Annotated[float, Meta(gt=0.0)] = 0.25  # ISO 10218-1 reduced speed
     max_accel_m_s2: Annotated[float, Meta(gt=0.0)] = 20.0
