@@ -253,14 +253,24 @@ def plane_why(rows: list[dict], delays: dict[tuple[str, int], list[int]],
     )
 
 
-def window_why(window: Path, plane_rows: list[dict], model_delay: float) -> str:
+def window_why(window: Path, plane_rows: list[dict], model_delay: float,
+               plane_physics: RigPhysics | None = None) -> str:  # fmt: skip
     """The reaction-window trials (`slipguard experiment window`) next to the campaign: the
-    success a sustained response reaches per reaction delay, and how soon the models react."""
-    from slipguard.experiments.window import window_table, window_table_md
+    success a sustained response reaches per reaction delay, and how soon the models react;
+    flagged when the two ran on different rig physics (their windows would not apply)."""
+    from slipguard.experiments.window import WindowCampaign, window_table, window_table_md
 
     rows = ResultStore(window, readonly=True).rows()
     if not rows:
         return f"### plane: reaction window\n\nNo window trials stored in {window}."
+    rig = stored_physics(window, WindowCampaign)
+    plane = plane_physics or RigPhysics()
+    other = (
+        f"**These window trials ran on another rig ({rig_name(rig)}) than the campaign "
+        f"({rig_name(plane)}): their windows do not apply to its trials.**\n\n"
+        if rig != plane
+        else ""
+    )
     table = window_table(rows)
 
     def held(d: int) -> str:
@@ -284,7 +294,8 @@ def window_why(window: Path, plane_rows: list[dict], model_delay: float) -> str:
     )
     return (
         "### plane: reaction window (how late may the controller react?)\n\n"
-        "`slipguard experiment window`: the campaign's exits and seeds with a scripted trigger "
+        + other
+        + "`slipguard experiment window`: the campaign's exits and seeds with a scripted trigger "
         "in place of a model: eq. (11) starts d frames into the exit and stays on (d = 1: the "
         "second exit frame says slip, as the models do). Held / trials:\n\n"
         + window_table_md(rows)
@@ -312,15 +323,21 @@ def partner_script_why(root: Path) -> str:
             + table + ("\n\n" + checks_md([check]) if check else ""))  # fmt: skip
 
 
-def stored_physics(root: Path) -> RigPhysics:
-    """The rig physics a stored plane campaign ran on (its campaign.json; the default rig
-    when the file is missing or older than the key)."""
+def stored_physics(root: Path, kind: type | None = None) -> RigPhysics:
+    """The rig physics a stored campaign of `kind` (default PlaneCampaign) ran on: its
+    campaign.json; the default rig when the file is missing or older than the key."""
     from slipguard.experiments.campaigns import PlaneCampaign
 
     path = root / "campaign.json"
     if not path.exists():
         return RigPhysics()
-    return msgspec.json.decode(path.read_bytes(), type=PlaneCampaign).physics
+    return msgspec.json.decode(path.read_bytes(), type=kind or PlaneCampaign).physics
+
+
+def rig_name(physics: RigPhysics) -> str:
+    """A rig in words: its tip law and servo lag."""
+    lag = f"{1e3 * physics.servo_lag_s:g} ms servo lag" if physics.servo_lag_s else "no lag"
+    return f"tip law {physics.tip_law}, {lag}"
 
 
 def findings_md(findings: list[tuple[str, str, str]]) -> str:
@@ -377,7 +394,7 @@ def write_report(
                 parts.append(offline)
             parts += ["### plane: falsifiable checks", checks_md(plane_checks(rows, cells))]
             if window is not None and (window / "results.jsonl").exists():
-                parts.append(window_why(window, rows, median_delay(delays)))
+                parts.append(window_why(window, rows, median_delay(delays), stored_physics(root)))
     if partner_script is not None:
         parts.append(partner_script_why(partner_script))
     out.write_text("\n\n".join(parts) + "\n")

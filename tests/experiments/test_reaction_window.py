@@ -85,3 +85,8 @@ def test_the_cli_stores_resumes_and_reports(tmp_path):
     )
     assert "held 1/2 (50 %)" in text and "nothing to win" in text
     assert "could still gain" in window_why(store.root, [{"dropped": False}], model_delay=3.0)
+    assert "another rig" not in text  # window and campaign both on the default rig
+    soft = RigPhysics(tip_law="biotac-fem", servo_lag_s=0.05)
+    flagged = window_why(store.root, [{"dropped": False}], 1.0, plane_physics=soft)
+    assert "ran on another rig (tip law hertz, no lag) than the campaign (tip law " \
+           "biotac-fem, 50 ms servo lag)" in flagged  # fmt: skip
