@@ -1,6 +1,7 @@
 """The data-collection procedures of §3.2 as a pure, frame-by-frame state machine.
 
-Slip trial: rest (baseline), descend until the target tared Pdc holds, survey along a random
+Slip trial: rest (baseline), descend (straight down until contact, then along the electrodes'
+contact normal, estimated in contact only) until the target tared Pdc holds, survey along a random
 tangential velocity (|v| <= 0.05 m/s) under the eq. (10) controller, retreat. Static trial: the
 same, but the survey phase is one second of static contact in which the arm holds still (§3.2:
 "the robot effectively stays in static contact"): the pressure loop, left on, would answer the
