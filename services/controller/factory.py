@@ -14,9 +14,10 @@ from slipguard.trials import check_scenario
 def controller_core(spec: TrialSpec, **limits: float) -> Stabilizer | CollectionCore:
     """The eq. (11) stabilizer following `spec.model`; `limits` are other StabilizerConfig
     fields (max_speed, stale_ms); the pressing limit is the arm's (max_press_force_n). A
-    "collect" spec gets its collection procedure (the arm's limits hold there too)."""
+    "collect" spec gets its collection procedure, its pressure loop set for the rig's servo lag
+    (the arm's limits hold there too)."""
     if check_scenario(spec).collection is not None:
-        return CollectionCore(spec.collection)
+        return CollectionCore(spec.collection, servo_lag_s=spec.physics.servo_lag_s)
     config = StabilizerConfig(
         model=spec.model,
         delta=spec.delta,

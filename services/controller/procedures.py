@@ -62,6 +62,7 @@ class ProcedurePlan:
     retreat_frames: int = 8  # frames out of contact before the trial ends
     retreat_timeout_s: float = 1.5
     approach_direction: tuple[float, float, float] = (0.0, 0.0, -1.0)  # world, before contact
+    approach_speed_min: float = 0.003  # m/s toward the object before contact (a guarded move)
     gains: SurveyGains = SurveyGains()
 
     def __post_init__(self) -> None:
@@ -137,7 +138,10 @@ class CollectionProcedure:
             self._start_survey()
         elif self._frames_in_phase > plan.approach_timeout_s * FRAME_HZ:
             self._enter(Phase.RETREAT)
-        return self._pd.command(pdc, self._normal, np.zeros(3))
+        v = self._pd.command(pdc, self._normal, np.zeros(3))
+        if pdc < P_THRESH_COUNTS:  # not yet touching: at least the guarded move's speed
+            v = max(float(v @ self._normal), plan.approach_speed_min) * self._normal
+        return v
 
     def _start_survey(self) -> None:
         plan = self.plan
@@ -169,14 +173,17 @@ class CollectionProcedure:
         return self.phase == Phase.DONE
 
 
-def procedure_plan(plan: CollectionPlan) -> ProcedurePlan:
-    """The procedure of a TrialSpec's collection plan (the defaults for everything else)."""
+def procedure_plan(plan: CollectionPlan, servo_lag_s: float = 0.0) -> ProcedurePlan:
+    """The procedure of a TrialSpec's collection plan on an arm with servo lag `servo_lag_s`
+    (its pressure loop's gains scaled for it, SurveyGains.for_servo_lag; the defaults for
+    everything else)."""
     return ProcedurePlan(
         procedure=plan.procedure,
         target_pdc=plan.target_pdc,
         survey_speed=plan.survey_speed,
         survey_angle=plan.survey_angle,
         settle_frames=plan.settle_frames,
+        gains=SurveyGains().for_servo_lag(servo_lag_s),
     )
 
 
@@ -189,8 +196,8 @@ class CollectionCore:
     awaits_predictions = False
     predictor_alive = True  # not watched: collection needs no predictor
 
-    def __init__(self, plan: CollectionPlan) -> None:
-        self.procedure = CollectionProcedure(procedure_plan(plan))
+    def __init__(self, plan: CollectionPlan, servo_lag_s: float = 0.0) -> None:
+        self.procedure = CollectionProcedure(procedure_plan(plan, servo_lag_s))
         self.mode = "rest"
         self._raw: np.ndarray | None = None
         self._turn = np.array([0.0, 0.0, 0.0, 1.0])

@@ -26,6 +26,19 @@ class SurveyGains:
         if self.kp < 0 or self.kd < 0 or self.max_correction <= 0:
             raise ValueError(f"survey gains must be non-negative with a positive limit: {self}")
 
+    def for_servo_lag(self, lag_s: float) -> SurveyGains:
+        """These gains for an arm that follows commands with a first-order lag of `lag_s` s.
+
+        The loop's delay grows from one frame to a frame plus the lag, so kp, kd and the
+        correction limit shrink by FRAME_DT / (FRAME_DT + lag_s): the loop gain times the delay
+        (its margin) and the travel past the target before the arm stops stay what they are
+        without lag. Unscaled, a 50 ms lag makes the loop overshoot 2-4x and ring.
+        """
+        if not (np.isfinite(lag_s) and lag_s >= 0.0):
+            raise ValueError(f"servo lag must be a non-negative number of s, got {lag_s!r}")
+        scale = FRAME_DT / (FRAME_DT + lag_s)
+        return SurveyGains(self.kp * scale, self.kd * scale, self.max_correction * scale)
+
 
 class SurveyController:
     """Stateful eq. (10): one call per 10 ms frame; state is the previous pressure error."""

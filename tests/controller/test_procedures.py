@@ -5,11 +5,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from slipguard.constants import FRAME_HZ, STATIC_HOLD_S, X_PDC
+from slipguard.constants import FRAME_DT, FRAME_HZ, P_THRESH_COUNTS, STATIC_HOLD_S, X_PDC
 from slipguard.controller.procedures import (
     CollectionProcedure,
     Phase,
     ProcedurePlan,
+    procedure_plan,
     tangent_direction,
 )
 from slipguard.controller.survey import SurveyController, SurveyGains
@@ -44,6 +45,44 @@ def test_the_derivative_term_damps_a_rising_pressure():
     assert (v @ DOWN) == pytest.approx(1e-4 * -10.0 * FRAME_HZ)
     with pytest.raises(ValueError, match="non-negative"):
         SurveyGains(kp=-1.0)
+
+
+@given(st.floats(0.0, 0.5))
+def test_a_servo_lag_scales_the_pressure_loop_by_the_frame_over_the_loop_delay(lag):
+    base = SurveyGains()
+    lagged = base.for_servo_lag(lag)
+    scale = FRAME_DT / (FRAME_DT + lag)
+    for name in ("kp", "kd", "max_correction"):
+        assert getattr(lagged, name) == pytest.approx(getattr(base, name) * scale, rel=1e-12)
+    assert base.for_servo_lag(0.0) == base  # an arm without lag keeps the loop as it was
+    with pytest.raises(ValueError, match="servo lag"):
+        base.for_servo_lag(-0.01)
+
+
+def test_a_collection_plan_takes_the_rigs_servo_lag_into_its_gains():
+    from slipguard.messages import CollectionPlan
+
+    plan = CollectionPlan(procedure="static", target_pdc=20.0, settle_frames=15,
+                          start_offset=[0.0, 0.0], rotations_deg=[0.0, 0.0])  # fmt: skip
+    assert procedure_plan(plan).gains == SurveyGains()
+    assert procedure_plan(plan, servo_lag_s=0.05).gains == SurveyGains().for_servo_lag(0.05)
+
+
+@given(st.floats(1.0, 500.0), st.floats(0.0, P_THRESH_COUNTS - 0.01), st.floats(0.0, 0.2))
+def test_before_contact_the_finger_descends_at_least_at_the_guarded_speed(target, pdc, lag):
+    """A lag-scaled loop alone would creep toward a light target (1.3 mm/s at 20 counts with a
+    50 ms lag: past the approach timeout over the 4 mm gap); in contact the loop takes over."""
+    plan = ProcedurePlan("static", target_pdc=target, gains=SurveyGains().for_servo_lag(lag))
+    proc = CollectionProcedure(plan)
+    run(proc, [0.0] * plan.rest_frames)
+    ((_, v),) = run(proc, [pdc])
+    loop = min(plan.gains.kp * (target - pdc), plan.gains.max_correction)
+    assert v @ DOWN == pytest.approx(max(loop, plan.approach_speed_min), rel=1e-6, abs=1e-9)
+    ((_, v),) = run(proc, [P_THRESH_COUNTS])  # touching: the pressure loop's command only
+    g = plan.gains
+    e0, e1 = target - pdc, target - P_THRESH_COUNTS
+    pd = np.clip(g.kp * e1 + g.kd * (e1 - e0) / FRAME_DT, -g.max_correction, g.max_correction)
+    assert v @ DOWN == pytest.approx(pd, rel=1e-6, abs=1e-9)
 
 
 @given(st.lists(st.floats(-1, 1), min_size=3, max_size=3), st.floats(-np.pi, np.pi))

@@ -220,5 +220,23 @@ def test_the_finger_comes_straight_down_and_does_not_slide_as_it_touches(physics
         t = collect_trial(spec, 0, config)
         touch = int(np.argmax(t.tared()[:, X_PDC] >= P_THRESH_COUNTS))
         v = np.diff(t.tip_position[: touch - 1], axis=0) / FRAME_DT
-        assert np.abs(v[:, :2]).max() < 1e-4 and v[-1, 2] < -0.005  # down, not sideways
+        assert np.abs(v[:, :2]).max() < 1e-4 and v[-1, 2] < -0.0025  # down, not sideways
         assert not (t.label[touch : touch + 10] == LABEL_SLIP).any()
+
+
+def test_the_pressure_loop_holds_light_and_firm_targets_on_a_lagged_arm():
+    """With a 50 ms servo lag the unscaled loop overshot a 20-count target 1.9x and a 150-count
+    one 2x, and settled 2 of 6 static trials at 150 (issue 12 notes); scaled for the lag and
+    with a guarded approach, it reaches each target within its band, overshooting < 1.5x."""
+    from slipguard.config.files import QUICK_COLLECT
+    from slipguard.constants import P_THRESH_COUNTS, X_PDC
+
+    config = msgspec.structs.replace(QUICK_COLLECT, physics=SOFT_LAGGED, target_pdc=[20.0, 150.0])
+    static = [s for s in plan_trials(config, 0) if s.procedure == "static"]
+    for target in (20.0, 150.0):
+        for spec in [s for s in static if s.target_pdc == target][:2]:
+            t = collect_trial(spec, 0, config)
+            pdc = t.tared()[:, X_PDC]
+            touch = int(np.argmax(pdc >= P_THRESH_COUNTS))
+            assert t.meta["reached_target"], (spec.object, target)
+            assert pdc[touch : touch + 60].max() < 1.5 * target, (spec.object, target)
