@@ -8,10 +8,9 @@ position loop gain 1, "industrial robots"); the PA-10's own servo figures were n
 SERVO_TIME_CONSTANT_S = 1 / 20 s sits where both ranges overlap.
 
 A trial's `physics.servo_lag_s` (World(servo_lag_s=...)) puts every command through it. It is
-off by default: the collection's pressure loop (gains for an arm that tracks at once) rings
-through the lag. With the default Hertz tip no static trial of a quick collection settles on
-its target; with the softer FE tip (`tip_law = "biotac-fem"`) the 20-count targets do, but only
-2 of 6 at 150 counts (issue 12 notes: a guarded approach and a contact gain for the lag).
+off by default. The collection's pressure loop is set for it (controller/survey.py,
+SurveyGains.for_servo_lag, and a guarded descent): with the FE tip (`tip_law = "biotac-fem"`)
+every target settles; with the stiffer Hertz tip a 20-count target overshoots 2-3x at touch-down.
 """
 
 from __future__ import annotations
