@@ -107,8 +107,9 @@ def partner_findings(rows: list[dict]) -> list[tuple[str, str, str]]:
 def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
     """Per trial: feature, tau, object, held, exit timing (`stats.exit_timing`), the followed
     model's slip bursts from its first slip said in the exit on, whether stabilizing ran for the
-    campaign's whole trial_max_s, and whether the exit pushed toward the plane (its component
-    away from the wall < 0)."""
+    campaign's whole trial_max_s, whether the exit pushed toward the plane (its component away
+    from the wall < 0), and whether slip was already said on the pinned, still object: on the
+    frame the exit began (`alarmed`) and over the settle (`settle_said`)."""
     import json
 
     from slipguard.experiments import stats as st
@@ -125,7 +126,10 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
         stabilizing = np.flatnonzero(modes == "stabilize")
         first = stabilizing[0] if len(stabilizing) else len(modes)
         exits = np.flatnonzero(modes == "exit")
-        said = trace["slip"].astype(bool)[first:]
+        slip = trace["slip"].astype(bool)
+        said = slip[first:]
+        pinned = np.flatnonzero(modes == "settle")
+        started = np.flatnonzero(~np.isin(modes, ("idle", "waiting", "settle")))
         exit_v = r.get("exit_velocity")
         out.append({
             "feature": r["feature"], "tau": r["tau"], "object": r["object"],
@@ -138,6 +142,8 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
             "exited": bool(len(exits)),
             "pdc_exit": float(trace["pdc"][exits[0] - 1]) if len(exits) and exits[0] else None,
             "said_share": float(said.mean()) if len(said) else None,
+            "alarmed": bool(len(started)) and bool(slip[started[0]]),
+            "settle_said": float(slip[pinned].mean()) if len(pinned) else None,
         })  # fmt: skip
     return out
 
@@ -182,12 +188,14 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
                     verdict(None if not d else med >= 2)))  # fmt: skip
     never = [c for c in cells if not c["exited"]]
     per_object = sorted(Counter(c["object"] for c in never).items())
-    out.append(("every plane trial runs its exit (slip said during the settle starts "
-                "stabilizing at once, so the exit never runs and nothing can drop)",
+    out.append(("every plane trial runs its exit (in stores made before the exit's first "
+                "frame always moved, a slip said as the settle ended skipped the exit, and "
+                "nothing could drop)",
                 f"{len(never)}/{len(cells)} never exited"
                 + (f" ({', '.join(f'{o} {n}' for o, n in per_object)}), "
                    f"{sum(c['held'] for c in never)} of them counted as held" if never else ""),
                 verdict(not never)))  # fmt: skip
+    out.append(alarm_check(cells))
     capped = sum(c["full_length"] for c in cells)
     out.append(("fewer than 10% of plane trials stabilize for the full trial_max_s (10 s)",
                 f"{capped}/{len(cells)} ({100 * capped / len(cells):.0f}%)",
@@ -207,6 +215,22 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
                     f", slip said in {sum(c['response'] is not None for c in toward)}",
                     "measured"))  # fmt: skip
     return out
+
+
+def alarm_check(cells: list[dict]) -> tuple[str, str, str]:
+    """How often the model already said slip on the pinned, still object: on the frame its exit
+    began (such a trial stabilizes one frame into the exit, whatever the exit does) and over the
+    settle. A measurement: the paper reports no false alarms at the pin."""
+    alarmed = [c for c in cells if c.get("alarmed")]
+    per_object = sorted(Counter(c["object"] for c in alarmed).items())
+    settle = [c["settle_said"] for c in cells if c.get("settle_said") is not None]
+    return ("slip said on the pinned object before the exit (the object is still, or creeps "
+            "at the pin)",
+            f"{len(alarmed)}/{len(cells)} trials said slip as the exit began"
+            + (f" ({', '.join(f'{o} {n}' for o, n in per_object)}; "
+               f"{sum(c['held'] for c in alarmed)} held)" if alarmed else "")
+            + (f"; slip said on {np.mean(settle):.0%} of the settle frames" if settle else ""),
+            "measured")  # fmt: skip
 
 
 def full_length_md(cells: list[dict], ceiling: float) -> str:
@@ -254,25 +278,26 @@ def full_length_md(cells: list[dict], ceiling: float) -> str:
     )
 
 
-def exited_success_md(cells: list[dict]) -> str:
-    """Success counted over the trials whose exit ran (the mean over objects of the held share):
-    a trial stabilizing before its exit cannot drop, so counting it as held flatters its model."""
+def quiet_success_md(cells: list[dict]) -> str:
+    """Success counted over the trials whose model was quiet as the exit began (the mean over
+    objects of the held share): a model already saying slip on the pinned object stabilizes
+    one frame into the exit whatever the exit does, so counting it as held flatters it."""
     taus = sorted({c["tau"] for c in cells})
     body = []
     for f in sorted({c["feature"] for c in cells}):
         row: list = [f]
         for t in taus:
             cs = [c for c in cells if (c["feature"], c["tau"]) == (f, t)]
-            ran = [c for c in cs if c["exited"]]
-            shares = [np.mean([c["held"] for c in ran if c["object"] == o])
-                      for o in sorted({c["object"] for c in ran})]  # fmt: skip
-            row.append(f"{100 * np.mean(shares):.0f} ({len(cs) - len(ran)})" if shares else "-")
+            quiet = [c for c in cs if c["exited"] and not c["alarmed"]]
+            shares = [np.mean([c["held"] for c in quiet if c["object"] == o])
+                      for o in sorted({c["object"] for c in quiet})]  # fmt: skip
+            row.append(f"{100 * np.mean(shares):.0f} ({len(cs) - len(quiet)})" if shares else "-")
         body.append(row)
     return (
-        "### plane: success over the trials whose exit ran\n\n"
-        "Mean over objects of the held share (%), counting only trials whose exit ran; in "
-        "brackets the trials that stabilized before their exit (slip said during the settle), "
-        "which the tables above count as held.\n\n"
+        "### plane: success over the trials whose model was quiet as the exit began\n\n"
+        "Mean over objects of the held share (%), counting only trials whose exit ran with no "
+        "slip said on its first frame; in brackets the trials left out (slip already said on "
+        "the pinned object), which the tables above count as they ended.\n\n"
         + md_table(["feature", *(f"tau_f = {t}" for t in taus)], body)
     )
 
@@ -509,7 +534,7 @@ def write_report(
             ]
             if (offline := plane_offline_section(root)) is not None:
                 parts.append(offline)
-            parts += [exited_success_md(cells),
+            parts += [quiet_success_md(cells),
                       "### plane: falsifiable checks", checks_md(plane_checks(rows, cells)),
                       full_length_md(cells, BioTacParams().pdc_sat_counts)]  # fmt: skip
             if window is not None and (window / "results.jsonl").exists():

@@ -66,14 +66,14 @@ def test_normal_is_rotated_into_the_world():
     ctl = make(delta=0.02)
     turn = [np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]  # 90 deg about x
     ctl.on_arm(arm(0, turn))
-    (cmd,) = run(ctl, [True])
+    _, cmd = run(ctl, [True, True])  # the exit's first frame, then eq. (11)
     n = contact_normal(frame(0).vector()[:19], BASE[:19])
     np.testing.assert_allclose(cmd.linear, 0.02 * np.array([n[0], -n[2], n[1]]), atol=1e-12)
 
 
 def test_ramped_delta_grows_with_slip_duration_and_resets():
     ctl = make(delta=0.01, ramp=0.2, delta_max=0.05)
-    cmds = run(ctl, [True] * 12 + [False] + [True])
+    cmds = run(ctl, [True] * 13 + [False] + [True])[1:]  # after the exit's first frame
     speeds = [np.linalg.norm(c.linear) for c in cmds[:12]]
     assert all(b > a for a, b in zip(speeds, speeds[1:], strict=False))
     assert speeds[11] == pytest.approx(0.01 + 0.2 * 0.11)
@@ -89,12 +89,12 @@ def test_ramp_is_capped():
 
 def test_trial_ends_after_two_quiet_seconds_or_ten_in_all():
     ctl = make()
-    cmds = run(ctl, [True] + [False] * 250)
+    cmds = run(ctl, [False, True] + [False] * 250)  # slip said on frame 1, in the exit
     modes = [c.mode for c in cmds]
-    assert "done" in modes and modes.index("done") == 200  # 2 s = 200 frames after the slip
+    assert "done" in modes and modes.index("done") == 201  # 2 s = 200 frames after the slip
     ctl = make()
     cmds = run(ctl, [True] * 1100)
-    assert [c.mode for c in cmds].index("done") == 1000
+    assert [c.mode for c in cmds].index("done") == 1001  # 10 s after stabilizing began
 
 
 def test_time_nobody_judged_is_not_quiet_time():
@@ -186,6 +186,18 @@ def test_settle_holds_still_after_contact_before_the_exit():
     assert [c.mode for c in cmds] == ["settle"] * 10 + ["exit", "stabilize"]
     assert all(c.linear == [0.0, 0.0, 0.0] for c in cmds[:10])
     np.testing.assert_allclose(cmds[10].linear, [-0.05, 0.0, 0.0])
+
+
+def test_a_slip_said_on_the_pinned_object_does_not_skip_the_exit():
+    """§3.6: the controller answers slip predicted as the robot moves away, so the exit's first
+    frame moves even when the predictor already says slip at the pin."""
+    ctl = make(settle_s=0.1)
+    cmds = run(ctl, [True] * 13)
+    assert [c.mode for c in cmds] == ["settle"] * 10 + ["exit", "stabilize", "stabilize"]
+    np.testing.assert_allclose(cmds[10].linear, [-0.05, 0.0, 0.0])
+    assert ctl.exit_seq == 10 and ctl.stabilizations == 1
+    normal = contact_normal(frame(0).vector()[:19], BASE[:19])
+    np.testing.assert_allclose(cmds[11].linear, 0.02 * normal)
 
 
 def test_continuous_holds_presses_while_slip_and_holds_again_without_end():

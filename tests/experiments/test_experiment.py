@@ -81,11 +81,12 @@ def test_campaign_through_the_services_equals_the_in_process_campaign(campaign):
     assert timing.count("| delta |") == 2 and timing.count("| spectral |") == 2
     offline = text[text.index("### plane: offline lead") : text.index("### plane: success")]
     assert offline.count("| delta |") == 2 and offline.count("| spectral |") == 2, offline
-    exited = text[text.index("### plane: success over") : text.index("### plane: falsif")]
-    assert exited.count("| delta |") == 1 and exited.count("| spectral |") == 1, exited
+    quiet = text[text.index("### plane: success over") : text.index("### plane: falsif")]
+    assert quiet.count("| delta |") == 1 and quiet.count("| spectral |") == 1, quiet
     checks = text[text.index("### plane: falsifiable checks") :]
     assert "median delay after the exit >= 2 frames: box" in checks
     assert "stabilize for the full trial_max_s" in checks and "never exited" in checks
+    assert "trials said slip as the exit began" in checks
     assert checks.count("| box |") == 1 and "ran the whole trial" in checks  # the full-length table
     assert {"agrees", "does not agree"} & set(re.findall(r"\| (agrees|does not agree) \|", text))
     for p in planned:  # the traces agree frame by frame too

@@ -519,14 +519,31 @@ def test_the_checks_count_the_trials_whose_exit_never_ran():
     assert ok[1] == "0/1 never exited" and ok[2] == "agrees"
 
 
-def test_success_over_the_trials_whose_exit_ran_leaves_the_others_out():
-    from slipguard.experiments.report import exited_success_md
+def test_success_over_the_quiet_trials_leaves_the_alarmed_and_unexited_out():
+    from slipguard.experiments.report import quiet_success_md
 
-    def cell(obj, tau, exited, held):
-        return {"object": obj, "feature": "delta", "tau": tau, "exited": exited, "held": held}
+    def cell(obj, tau, exited, held, alarmed=False):
+        return {"object": obj, "feature": "delta", "tau": tau, "exited": exited, "held": held,
+                "alarmed": alarmed}  # fmt: skip
 
-    cells = [cell("box", 0, False, True), cell("box", 0, True, False), cell("cup", 0, True, True),
+    cells = [cell("box", 0, False, True, True), cell("box", 0, True, True, True),
+             cell("box", 0, True, False), cell("cup", 0, True, True),
              cell("box", 20, True, True), cell("cup", 20, True, True)]  # fmt: skip
-    text = exited_success_md(cells)
+    text = quiet_success_md(cells)
     assert "| feature | tau_f = 0 | tau_f = 20 |" in text
-    assert "| delta | 50 (1) | 100 (0) |" in text  # box 0/1 and cup 1/1 at tau_f 0
+    assert "| delta | 50 (2) | 100 (0) |" in text  # box 0/1 and cup 1/1 at tau_f 0
+
+
+def test_the_alarm_check_counts_slip_said_on_the_pinned_object():
+    from slipguard.experiments.report import alarm_check
+
+    def cell(obj, alarmed, settle, held=True):
+        return {"object": obj, "alarmed": alarmed, "settle_said": settle, "held": held}
+
+    name, measured, verdict = alarm_check(
+        [cell("box", True, 0.8), cell("box", True, 0.6, held=False), cell("can", True, 1.0),
+         cell("cup", False, 0.0)])  # fmt: skip
+    assert measured == ("3/4 trials said slip as the exit began (box 2, can 1; 2 held); "
+                        "slip said on 60% of the settle frames")  # fmt: skip
+    assert verdict == "measured" and "pinned object" in name
+    assert alarm_check([cell("cup", False, None)])[1] == "0/1 trials said slip as the exit began"
