@@ -180,11 +180,15 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
     """The falsifiable checks of issue 13 on the plane campaign (checks, not targets)."""
     out = []
     for obj in CHECK_DELAY_OBJECTS:
-        d = [c["response"] for c in cells
-             if c["object"] == obj and c["tau"] == 0 and c["response"] is not None]  # fmt: skip
+        said = [c for c in cells
+                if c["object"] == obj and c["tau"] == 0 and c["response"] is not None]  # fmt: skip
+        d = [c["response"] for c in said]
+        quiet = [c["response"] for c in said if not c.get("alarmed")]
         med = float(np.median(d)) if d else math.nan
         out.append((f"detectors' (tau_f 0) median delay after the exit >= 2 frames: {obj}",
-                    f"{med:g} frames (n = {len(d)})" if d else "no response",
+                    (f"{med:g} frames (n = {len(d)}); quiet as the exit began: "
+                     + (f"{np.median(quiet):g} frames (n = {len(quiet)})" if quiet else "none"))
+                    if d else "no response",
                     verdict(None if not d else med >= 2)))  # fmt: skip
     never = [c for c in cells if not c["exited"]]
     per_object = sorted(Counter(c["object"] for c in never).items())

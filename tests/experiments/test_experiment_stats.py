@@ -534,6 +534,22 @@ def test_success_over_the_quiet_trials_leaves_the_alarmed_and_unexited_out():
     assert "| delta | 50 (2) | 100 (0) |" in text  # box 0/1 and cup 1/1 at tau_f 0
 
 
+def test_the_delay_check_shows_the_trials_quiet_as_the_exit_began_too():
+    """A model already saying slip at the pin "reacts" on the exit's second frame; the check
+    keeps its verdict on every trial and shows the quiet trials' delay beside it."""
+    from slipguard.experiments.report import plane_checks
+
+    def cell(response, alarmed):
+        return {"object": "box", "feature": "delta", "tau": 0, "response": response,
+                "alarmed": alarmed, "exited": True, "full_length": False, "bursts": [],
+                "toward": False, "held": True, "settle_said": None}  # fmt: skip
+
+    cells = [cell(1, True), cell(1, True), cell(1, True), cell(4, False), cell(6, False)]
+    row = next(c for c in plane_checks([], cells) if c[0].endswith(": box"))
+    assert row[1] == "1 frames (n = 5); quiet as the exit began: 5 frames (n = 2)"
+    assert row[2] == "does not agree"
+
+
 def test_the_alarm_check_counts_slip_said_on_the_pinned_object():
     from slipguard.experiments.report import alarm_check
 
