@@ -26,7 +26,7 @@ from slipguard.constants import (
     TRIAL_MAX_S,
 )
 from slipguard.errors import UserError
-from slipguard.skin_mechanics import DEFAULT_TIP_LAW, TIP_LAWS
+from slipguard.skin_mechanics import DEFAULT_PDC_LAW, DEFAULT_TIP_LAW, PDC_LAWS, TIP_LAWS
 
 SCHEMA_VERSION = 1
 
@@ -208,27 +208,33 @@ class CollectionPlan(_Message, frozen=True, kw_only=True):
 
 
 TipLawName = Literal[tuple(TIP_LAWS)]  # the laws a trial may name (skin_mechanics)
+PdcLawName = Literal[PDC_LAWS]  # the sensor's Pdc maps (skin_mechanics)
 
 
 class RigPhysics(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
-    """The simulated rig's physics a trial chooses (the arm's World): the fingertip's
-    force-indentation law and the arm's lag behind every velocity command."""
+    """The simulated rig's physics a trial chooses: the fingertip's force-indentation law and
+    the arm's lag behind every velocity command (the arm's World), and the sensor's Pdc map."""
 
     tip_law: TipLawName = DEFAULT_TIP_LAW  # skin_mechanics.TIP_LAWS
     servo_lag_s: Annotated[float, Meta(ge=0.0, le=1.0)] = SERVO_TIME_CONSTANT_S  # 0: no lag
+    pdc_law: PdcLawName = DEFAULT_PDC_LAW  # skin_mechanics.PDC_LAWS
 
 
 # The rig of every store (dataset, campaign) written before `physics` existed: the Hertz tip and
 # an arm without lag, the default until issue 12 made the FE tip and the servo lag the rig.
-LEGACY_PHYSICS = RigPhysics(tip_law="hertz", servo_lag_s=0.0)
+LEGACY_PHYSICS = RigPhysics(tip_law="hertz", servo_lag_s=0.0, pdc_law="tanh")
+# Keys added to `physics` since stores began to record it, with the value those stores ran.
+PHYSICS_ADDED = {"pdc_law": "tanh"}
 S = TypeVar("S", bound=msgspec.Struct)
 
 
 def decode_stored(settings: dict[str, Any], kind: type[S]) -> S:
     """Stored settings (a campaign.json, a dataset's config) as `kind`: a key added since
-    resumes at its default, except `physics`, which a store older than it ran as LEGACY_PHYSICS."""
-    if "physics" in kind.__struct_fields__ and "physics" not in settings:
-        settings = {**settings, "physics": msgspec.to_builtins(LEGACY_PHYSICS)}
+    resumes at its default, except `physics`, which a store older than it ran as LEGACY_PHYSICS,
+    and the keys of `physics` added since (PHYSICS_ADDED), which it ran as named there."""
+    if "physics" in kind.__struct_fields__:
+        physics = settings.get("physics", msgspec.to_builtins(LEGACY_PHYSICS))
+        settings = {**settings, "physics": {**PHYSICS_ADDED, **physics}}
     return msgspec.convert(settings, kind)
 
 

@@ -155,6 +155,20 @@ def _fem_law() -> TipLaw:
     return TipLaw("biotac-fem", depth_m, BIOTAC_FEM_FORCE_N, low, high)
 
 
+# The same COMSOL run's fluid pressure above its fill (the Lagrange multiplier of the enclosed
+# volume, comsol/model/biotac.m "ge1") at each depth of BIOTAC_FEM_DEPTH_MM: bsadr/biotac,
+# comsol/outputs/"a-35-fine mesh-noraml-dir-pressure.png" (commit 744826d, "modeling images for
+# report"), digitized from its gridlines. Its sibling force plot, read the same way, matches
+# forces_001.csv within 0.01 N. From 11,763 Pa at first contact the pressure rises
+# 3.0-4.1 kPa per N of contact force, with no sign of saturation up to the source's 1.54 N.
+BIOTAC_FEM_FLUID_PA = (100.0, 250.0, 429.0, 641.0, 886.0, 1178.0, 1510.0, 1893.0, 2330.0,
+                       2821.0, 3370.0, 3990.0, 4689.0, 5476.0, 6300.0)  # fmt: skip
+# The sensor's Pdc map (physics.pdc_law): "tanh", 170 counts/N with a tanh ceiling at 450
+# counts (services/sensor/params.py), or "biotac-fem", the fluid pressure above.
+PDC_LAWS = ("tanh", "biotac-fem")
+DEFAULT_PDC_LAW = "tanh"
+
+
 HERTZ_TIP = PowerLawTip("hertz", _HERTZ, 1.5)
 BIOTAC_FEM_TIP = _fem_law()
 TIP_LAWS = {law.name: law for law in (HERTZ_TIP, BIOTAC_FEM_TIP)}  # a trial's `tip_law`

@@ -176,3 +176,20 @@ def test_a_payload_above_the_limit_is_refused_before_decoding():
     swap = msgspec.msgpack.encode({"card": b"{}", "onnx": b"\x00" * (64 * 2**20 + 1)})
     with pytest.raises(MessageError, match="onnx"):
         decode(ModelSwap, swap)
+
+
+def test_stored_physics_without_a_later_key_decodes_as_the_rig_it_ran():
+    """A store that recorded `physics` before `pdc_law` existed ran the tanh Pdc map; one
+    without `physics` at all ran LEGACY_PHYSICS; a recorded key is kept as recorded."""
+    from slipguard.experiments.campaigns import PlaneCampaign
+    from slipguard.messages import LEGACY_PHYSICS, PHYSICS_ADDED, decode_stored
+
+    before = {"physics": {"tip_law": "biotac-fem", "servo_lag_s": 0.05}}
+    got = decode_stored(before, PlaneCampaign).physics
+    assert (got.tip_law, got.servo_lag_s, got.pdc_law) == ("biotac-fem", 0.05, "tanh")
+    assert PHYSICS_ADDED["pdc_law"] == "tanh"
+    assert decode_stored({}, PlaneCampaign).physics == LEGACY_PHYSICS
+    fem = {"physics": {**before["physics"], "pdc_law": "biotac-fem"}}
+    assert decode_stored(fem, PlaneCampaign).physics.pdc_law == "biotac-fem"
+    with pytest.raises(msgspec.ValidationError, match="pdc_law"):
+        decode_stored({"physics": {"pdc_law": "linear"}}, PlaneCampaign)

@@ -1,8 +1,9 @@
 """Physics-based BioTac signal model: a ContactState of 22 substeps in, one raw frame out.
 
 docs/design.md §6 (the relations live in skin.py, vibration.py, thermal.py). Per frame:
-- Pdc: fluid pressure P = F / A_eff with tanh saturation (skin reaching the core near 2 N),
-  through a first-order fluid lag; read at its word slot (substep 19) of the frame.
+- Pdc: fluid pressure over normal force by `pdc_law`: P = F / A_eff with tanh saturation
+  (skin reaching the core near 2 N), or the FE model's fluid pressure (params.py); through a
+  first-order fluid lag; read at its word slot (substep 19) of the frame.
 - Pac (22 samples, 2.2 kHz): the same lagged pressure at the Pac gain, plus the skin resonance
   excited by impacts, slip onsets, rubbing, stick-slip and incipient-slip micro-vibration, plus
   texture and motor tones and rest vibration, through the 10-1040 Hz AC coupling; plus noise.
@@ -37,6 +38,7 @@ from slipguard.sensor import lti, skin
 from slipguard.sensor.params import BioTacParams
 from slipguard.sensor.thermal import Thermal
 from slipguard.sensor.vibration import VibrationSources
+from slipguard.skin_mechanics import BIOTAC_FEM_FLUID_PA, BIOTAC_FEM_FORCE_N
 
 __all__ = ["BioTacModel", "BioTacParams", "ContactError"]
 
@@ -141,7 +143,7 @@ class BioTacModel:
     def _derive(self) -> None:
         """Per-frame constants and buffers (hoisted out of `frame` for speed)."""
         p = self.p
-        self._pdc_slope = self._pdc_gain / p.pdc_sat_counts
+        self._pdc_map = self._pdc_law()
         self._pac_gain = p.pac_sign * p.pac_per_pdc
         self._balloon_rest = -p.balloon_m_per_count * self._balloon  # closure per Pdc count
         area_1n = np.pi * float(skin.hertz_radius(1.0)) ** 2
@@ -155,6 +157,19 @@ class BioTacModel:
         ])  # fmt: skip
         self._stage2_in = np.zeros((3, K))  # rows: direct pressure, resonance input, rest
         self._out = np.empty(FEATURE_SIZE)
+
+    def _pdc_law(self):
+        """Tared Pdc counts of the fluid pressure at normal force fn (N), by `pdc_law`: a tanh
+        ceiling, or the FE model's pressure continued at its last slope (params.py)."""
+        p = self.p
+        if p.pdc_law == "tanh":
+            slope = self._pdc_gain / p.pdc_sat_counts
+            return lambda fn: np.tanh(fn * slope) * p.pdc_sat_counts
+        scale = self._pdc_gain / p.pdc_gain_counts_per_n / p.pdc_pa_per_count  # counts per Pa
+        force = np.array((0.0, *BIOTAC_FEM_FORCE_N))
+        counts = scale * np.array((0.0, *BIOTAC_FEM_FLUID_PA))
+        last = (counts[-1] - counts[-2]) / (force[-1] - force[-2])
+        return lambda fn: np.interp(fn, force, counts) + last * np.maximum(fn - force[-1], 0.0)
 
     # --- public API -------------------------------------------------------------------------
     @property
@@ -174,7 +189,7 @@ class BioTacModel:
         mat = _checked_material(contact.material) if touching else None
         noise = self._rng.standard_normal(_N_DRAWS) * self._noise_scale
         uni = self._rng.random((2, K))
-        static = np.tanh(fn * self._pdc_slope) * self.p.pdc_sat_counts  # fluid pressure
+        static = self._pdc_map(fn)  # fluid pressure, tared Pdc counts
         lagged, self._x1 = self._stage1.run(self._x1, static)
         p_fluid = lagged[0]  # Pdc counts above rest, after the fluid lag
         s2 = self._stage2_in  # rows: direct pressure, resonance input, rest vibration

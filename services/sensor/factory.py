@@ -8,6 +8,7 @@ from slipguard.constants import REST_FRAMES
 from slipguard.messages import TrialSpec
 from slipguard.sensor.biotac import BioTacModel
 from slipguard.sensor.core import SimSensorCore
+from slipguard.sensor.params import BioTacParams
 
 
 def sensor_core(
@@ -23,5 +24,6 @@ def sensor_core(
     noise_seed = int(np.random.default_rng([spec.seed, 1]).integers(2**31))  # paired by seed
     if spec.scenario == "collect":
         noise_seed = spec.seed
-    model = BioTacModel(sensor_seed, sensor_id=sensor_id, noise_seed=noise_seed)
+    params = BioTacParams(pdc_law=spec.physics.pdc_law)  # the rig's Pdc map
+    model = BioTacModel(sensor_seed, sensor_id=sensor_id, params=params, noise_seed=noise_seed)
     return SimSensorCore(model, rest_frames)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from slipguard.skin_mechanics import DEFAULT_PDC_LAW, PDC_LAWS
+
 # Mean no-contact electrode levels of the two Penn sensors (cork_pdc100_1cm_01, frames 0-500,
 # average of finger_0 and finger_1), E1..E19. Each simulated sensor scatters around these.
 PENN_ELECTRODE_REST = (
@@ -23,6 +25,10 @@ PENN_ELECTRODE_REST = (
 class BioTacParams:
     """The BioTac signal model's parameters (docs/design.md §6); defaults give the real ranges."""
 
+    def __post_init__(self) -> None:
+        if self.pdc_law not in PDC_LAWS:
+            raise ValueError(f"unknown pdc_law {self.pdc_law!r}; known: {', '.join(PDC_LAWS)}")
+
     # --- contact mechanics -----------------------------------------------------------------
     # Hertz footprint and Cattaneo-Mindlin shear: slipguard.skin_mechanics (shared with the arm)
     force_eps_n: float = 1e-4  # below this normal force the skin is not in contact (numerical)
@@ -34,6 +40,15 @@ class BioTacParams:
     # squeezes: +100..+335).
     pdc_gain_counts_per_n: float = 170.0
     pdc_sat_counts: float = 450.0  # tanh ceiling of tared Pdc (tuned: Penn max ~ +470)
+    # pdc_law "biotac-fem" (physics.pdc_law) replaces that map by the FE model's fluid pressure
+    # over force (skin_mechanics.BIOTAC_FEM_FLUID_PA, 82-112 counts/N over 0-1.5 N), continued
+    # past the source's 1.54 N at its last slope, without a ceiling below the ADC's; the
+    # sensor's gain spread scales it too. The sources disagree: the manual has Pdc saturating
+    # near 2 N (the tanh knee), the FE model shows no saturation up to its 1.54 N, and the Penn
+    # squeezes reach +526 (median squeeze maximum +384), above the tanh ceiling. "tanh" stays
+    # the rig; "biotac-fem" measures what the ceiling does to the campaigns.
+    pdc_law: str = DEFAULT_PDC_LAW
+    pdc_pa_per_count: float = 36.5  # manual: 0.0365 kPa/bit
     pdc_gain_spread: float = 0.08  # relative std of the gain between sensors (tuned)
     fluid_tau_s: float = 0.030  # first-order fluid lag, "tens of ms" (docs/design.md §6)
     pdc_rest_range: tuple[float, float] = (776.0, 864.0)  # Penn rest levels, per sensor

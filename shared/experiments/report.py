@@ -237,10 +237,11 @@ def alarm_check(cells: list[dict]) -> tuple[str, str, str]:
             "measured")  # fmt: skip
 
 
-def full_length_md(cells: list[dict], ceiling: float) -> str:
+def full_length_md(cells: list[dict], ceiling: float | None) -> str:
     """Which trials stabilize for the whole trial: per object, the pinning force, the tared
-    Pdc the frame before the exit against the Pdc ceiling, the trials that ran to the end and
-    the share of frames the model said slip from its first press on (medians)."""
+    Pdc the frame before the exit against the Pdc ceiling (None: a map without one), the trials
+    that ran to the end and the share of frames the model said slip from its first press on
+    (medians)."""
 
     def med(values: list) -> str:
         got = [v for v in values if v is not None]
@@ -252,8 +253,9 @@ def full_length_md(cells: list[dict], ceiling: float) -> str:
         rows.append([obj, med([c["pinned"] for c in cs]), med([c["pdc_exit"] for c in cs]),
                      f"{sum(c['full_length'] for c in cs)}/{len(cs)}",
                      med([c["said_share"] for c in cs if c["full_length"]])])  # fmt: skip
-    near = [c for c in cells if c["pdc_exit"] is not None and c["pdc_exit"] >= 0.95 * ceiling]
-    rest = [c for c in cells if c["pdc_exit"] is not None and c["pdc_exit"] < 0.95 * ceiling]
+    top = math.inf if ceiling is None else 0.95 * ceiling
+    near = [c for c in cells if c["pdc_exit"] is not None and c["pdc_exit"] >= top]
+    rest = [c for c in cells if c["pdc_exit"] is not None and c["pdc_exit"] < top]
 
     def said(cs: list[dict]) -> str:
         got = [c["said_share"] for c in cs if c["said_share"] is not None]
@@ -263,6 +265,16 @@ def full_length_md(cells: list[dict], ceiling: float) -> str:
         n = sum(c["full_length"] for c in cs)
         return f"{n}/{len(cs)} ({100 * n / len(cs):.0f}%)" if cs else "none"
 
+    split = (
+        f"\n\nWith tared Pdc within 5% of the sensor's ceiling ({ceiling:g} counts) before the "
+        f"exit, {share(near)} trials ran the whole trial; below it, {share(rest)}. Near the "
+        "ceiling Pdc no longer follows the force; there the models said slip on a median "
+        f"{said(near)} of the frames after their first press ({said(rest)} below it)."
+        if ceiling is not None
+        else "\n\nThe sensor's Pdc map has no ceiling below the ADC's (the FE fluid pressure); "
+        f"{share(rest)} trials ran the whole trial; over all trials the models said slip on "
+        f"a median {said(rest)} of the frames after their first press."
+    )
     return (
         "### plane: which trials stabilize for the whole trial\n\n"
         + md_table(
@@ -275,10 +287,7 @@ def full_length_md(cells: list[dict], ceiling: float) -> str:
             ],
             rows,
         )  # fmt: skip
-        + f"\n\nWith tared Pdc within 5% of the sensor's ceiling ({ceiling:g} counts) before the "
-        f"exit, {share(near)} trials ran the whole trial; below it, {share(rest)}. Near the "
-        "ceiling Pdc no longer follows the force; there the models said slip on a median "
-        f"{said(near)} of the frames after their first press ({said(rest)} below it)."
+        + split
     )
 
 
@@ -480,10 +489,16 @@ def stored_physics(root: Path, kind: type | None = None) -> RigPhysics:
     return decode_stored(json.loads(path.read_bytes()), kind or PlaneCampaign).physics
 
 
+def pdc_ceiling(physics: RigPhysics) -> float | None:
+    """The tared Pdc a rig's sensor saturates at: the tanh map's ceiling; None for the FE
+    map, whose only ceiling is the ADC's."""
+    return BioTacParams().pdc_sat_counts if physics.pdc_law == "tanh" else None
+
+
 def rig_name(physics: RigPhysics) -> str:
-    """A rig in words: its tip law and servo lag."""
+    """A rig in words: its tip law, servo lag and Pdc map."""
     lag = f"{1e3 * physics.servo_lag_s:g} ms servo lag" if physics.servo_lag_s else "no lag"
-    return f"tip law {physics.tip_law}, {lag}"
+    return f"tip law {physics.tip_law}, {lag}, Pdc map {physics.pdc_law}"
 
 
 def findings_md(findings: list[tuple[str, str, str]]) -> str:
@@ -540,7 +555,7 @@ def write_report(
                 parts.append(offline)
             parts += [quiet_success_md(cells),
                       "### plane: falsifiable checks", checks_md(plane_checks(rows, cells)),
-                      full_length_md(cells, BioTacParams().pdc_sat_counts)]  # fmt: skip
+                      full_length_md(cells, pdc_ceiling(stored_physics(root)))]  # fmt: skip
             if window is not None and (window / "results.jsonl").exists():
                 parts.append(window_why(window, rows, median_delay(delays), stored_physics(root),
                                         horizon_delays(delays)))  # fmt: skip

@@ -254,3 +254,22 @@ def test_the_pressure_loop_holds_light_and_firm_targets_on_a_lagged_arm():
             touch = int(np.argmax(pdc >= P_THRESH_COUNTS))
             assert t.meta["reached_target"], (spec.object, target)
             assert pdc[touch : touch + 60].max() < 1.5 * target, (spec.object, target)
+
+
+def test_the_rigs_pdc_law_reaches_the_sensor_of_a_collection():
+    """physics.pdc_law picks the sensor's Pdc map for every trial of a collection: on the FE
+    fluid-pressure map (fewer counts per newton) a 150-count static target is held at a larger
+    force than on the tanh map, and each target is still reached."""
+    from slipguard.config.files import QUICK_COLLECT
+    from slipguard.constants import X_PDC
+
+    hold = {}
+    for law in ("tanh", "biotac-fem"):
+        physics = msgspec.structs.replace(SOFT_LAGGED, pdc_law=law)
+        config = msgspec.structs.replace(QUICK_COLLECT, physics=physics, target_pdc=[150.0])
+        spec = next(s for s in plan_trials(config, 0) if s.procedure == "static")
+        t = collect_trial(spec, 0, config)
+        assert t.meta["reached_target"], law
+        held = np.abs(t.tared()[:, X_PDC] - 150.0) < 0.25 * 150.0
+        hold[law] = float(np.median(t.normal_force[held]))
+    assert hold["biotac-fem"] > 1.2 * hold["tanh"], hold

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from slipguard.constants import FRAME_DT, OBJECTS
 from slipguard.experiments import plots
 from slipguard.experiments import stats as es
+from slipguard.sensor.params import BioTacParams
 
 TRIALS = 10
 
@@ -491,6 +492,17 @@ def test_the_full_length_table_splits_trials_at_the_pdc_ceiling():
     assert "(450 counts) before the exit, 2/3 (67%) trials ran the whole trial" in text
     assert "below it, 1/2 (50%)" in text
     assert "a median 90% of the frames after their first press (20% below it)" in text
+    free = full_length_md(cells, ceiling=None)  # the FE Pdc map: no ceiling to split at
+    assert "no ceiling below the ADC's" in free and "3/5 (60%) trials ran the whole trial" in free
+    assert "a median 30% of the frames" in free and "within 5%" not in free
+
+
+def test_only_the_tanh_pdc_map_has_a_ceiling():
+    from slipguard.experiments.report import pdc_ceiling
+    from slipguard.messages import RigPhysics
+
+    assert pdc_ceiling(RigPhysics(pdc_law="tanh")) == BioTacParams().pdc_sat_counts
+    assert pdc_ceiling(RigPhysics(pdc_law="biotac-fem")) is None
 
 
 def test_the_horizon_delays_are_the_learned_models_medians_per_tau():

@@ -205,6 +205,25 @@ def test_pdc_rises_monotonically_with_force_and_matches_the_targets():
     assert (tared[7] - tared[6]) / 2.0 < 0.5 * (tared[5] - tared[4])  # saturating (per N)
 
 
+def test_the_fem_pdc_law_follows_the_fe_fluid_pressure_without_a_ceiling():
+    """pdc_law "biotac-fem": tared Pdc over force has the shape of the FE model's fluid pressure
+    (ratios, free of the sensor's gain), continues at its last slope past 1.54 N, and passes the
+    tanh ceiling that the Penn squeezes pass too."""
+    from slipguard.skin_mechanics import BIOTAC_FEM_FLUID_PA, BIOTAC_FEM_FORCE_N
+
+    fem = BioTacParams(pdc_law="biotac-fem")
+    forces = [0.2534, 0.7185, 1.5395, 3.0, 5.0]
+    tared = [_settled_pdc(BioTacModel(6, params=fem), f) for f in forces]
+    pa = dict(zip(BIOTAC_FEM_FORCE_N, BIOTAC_FEM_FLUID_PA, strict=True))
+    assert tared[0] / tared[2] == pytest.approx(pa[0.2534] / pa[1.5395], abs=0.02)
+    assert tared[1] / tared[2] == pytest.approx(pa[0.7185] / pa[1.5395], abs=0.02)
+    last = (6300.0 - 5476.0) / (1.5395 - 1.3354)  # Pa per N, the source's last step
+    assert (tared[4] - tared[3]) / 2.0 / tared[2] == pytest.approx(last / 6300.0, rel=0.05)
+    assert tared[4] > BioTacParams().pdc_sat_counts  # no ceiling below the ADC's
+    with pytest.raises(ValueError, match="pdc_law"):
+        BioTacParams(pdc_law="linear")
+
+
 def test_pdc_step_reaches_63_percent_after_the_fluid_time_constant():
     model = BioTacModel(8)
     out = run(model, rest(3) + [contact(3 + i, fn=1.0) for i in range(40)])

@@ -53,6 +53,9 @@ def test_kept_models_of_another_rig_are_refused_with_the_rigs_named(quick_regist
     assert prepare(tmp_path, QUICK_COLLECT) == tmp_path / "models"  # the same rig: kept
     del manifest["config"]["physics"]  # written before the key: the Hertz tip, no lag
     (tmp_path / "dataset" / "manifest.json").write_text(json.dumps(manifest))
-    rigs = r"another rig \(tip law hertz, no lag\) than the demo runs \(tip law biotac-fem, 50 ms"
+    rigs = (
+        r"another rig \(tip law hertz, no lag, Pdc map tanh\) than the demo runs "
+        r"\(tip law biotac-fem, 50"
+    )
     with pytest.raises(UserError, match=rigs):
         prepare(tmp_path, QUICK_COLLECT)
