@@ -234,7 +234,9 @@ def decode_stored(settings: dict[str, Any], kind: type[S]) -> S:
     and the keys of `physics` added since (PHYSICS_ADDED), which it ran as named there."""
     if "physics" in kind.__struct_fields__:
         physics = settings.get("physics", msgspec.to_builtins(LEGACY_PHYSICS))
-        settings = {**settings, "physics": {**PHYSICS_ADDED, **physics}}
+        if isinstance(physics, dict):  # anything else: msgspec names the problem
+            physics = {**PHYSICS_ADDED, **physics}
+        settings = {**settings, "physics": physics}
     return msgspec.convert(settings, kind)
 
 
@@ -252,7 +254,7 @@ class TrialSpec(_Message, frozen=True, kw_only=True):
     object: Name
     seed: Seq
     model: Name  # the prediction stream the controller follows
-    exit_velocity: Vec3  # m/s, world frame, applied after contact until slip is predicted
+    exit_velocity: Vec3  # m/s, world frame, from the settle's end until slip is predicted
     delta: Annotated[float, Meta(gt=0.0)] = 0.02  # m/s along N while slip (eq. 11)
     ramp: Annotated[float, Meta(ge=0.0)] = 0.0  # m/s^2, the ramped delta(t) of §4.6
     pin_factor: Annotated[float, Meta(gt=0.0)] = 3.0  # pinning force / hold force

@@ -178,7 +178,7 @@ def test_a_payload_above_the_limit_is_refused_before_decoding():
         decode(ModelSwap, swap)
 
 
-def test_stored_physics_without_a_later_key_decodes_as_the_rig_it_ran():
+def test_stored_physics_without_a_later_key_decodes_as_the_rig_it_ran(monkeypatch):
     """A store that recorded `physics` before `pdc_law` existed ran the tanh Pdc map; one
     without `physics` at all ran LEGACY_PHYSICS; a recorded key is kept as recorded."""
     from slipguard.experiments.campaigns import PlaneCampaign
@@ -188,8 +188,13 @@ def test_stored_physics_without_a_later_key_decodes_as_the_rig_it_ran():
     got = decode_stored(before, PlaneCampaign).physics
     assert (got.tip_law, got.servo_lag_s, got.pdc_law) == ("biotac-fem", 0.05, "tanh")
     assert PHYSICS_ADDED["pdc_law"] == "tanh"
+    monkeypatch.setitem(PHYSICS_ADDED, "pdc_law", "biotac-fem")  # the merge, not the default
+    assert decode_stored(before, PlaneCampaign).physics.pdc_law == "biotac-fem"
+    monkeypatch.undo()
     assert decode_stored({}, PlaneCampaign).physics == LEGACY_PHYSICS
     fem = {"physics": {**before["physics"], "pdc_law": "biotac-fem"}}
     assert decode_stored(fem, PlaneCampaign).physics.pdc_law == "biotac-fem"
     with pytest.raises(msgspec.ValidationError, match="pdc_law"):
         decode_stored({"physics": {"pdc_law": "linear"}}, PlaneCampaign)
+    with pytest.raises(msgspec.ValidationError, match="physics"):  # not a table: named
+        decode_stored({"physics": None}, PlaneCampaign)

@@ -6,9 +6,10 @@ the Wettels contact normal (toward the object) in the world frame; it never pres
 out of contact (the predictor's or its own Pdc test). The controller becomes active on contact
 (tared Pdc over a threshold). The exit starts when the settle ends, and its first frame always
 moves: §3.6 acts on slip predicted "as the robot moves away", so a slip said on the still,
-pinned object cannot skip the exit. Once slip was first predicted it ends the trial after
-`no_slip_end_s` without slip or `trial_max_s` in all; if slip is never predicted during the
-exit, the trial ends `no_slip_end_s` after contact (the finger has left: a drop). A stale
+pinned object cannot skip the exit (a zero exit velocity, the partner's, has no such frame).
+Once slip was first predicted it ends the trial after `no_slip_end_s` without slip or
+`trial_max_s` in all; if slip is never predicted during the exit, the trial ends
+`no_slip_end_s` after contact (the finger has left: a drop). A stale
 prediction stream or a lost predictor puts it in the stated safe mode (hold still) until fresh
 predictions return. Those times count the frames the law judged, not seq: a gap (the
 controller paused past the lease, safe mode, a stall) counts at most MAX_JUDGED_GAP frames, so
@@ -75,7 +76,8 @@ class StabilizerConfig:
 
 class Stabilizer:
     """Eq. (11) with the §3.6 trial rules. `exit_velocity` (world, m/s) is the disturbance of
-    the fixed-plane trial: applied after contact until slip is first predicted."""
+    the fixed-plane trial: applied from the end of the settle until slip is first predicted,
+    its first frame whatever is predicted (a zero exit, the partner's, has no such frame)."""
 
     def __init__(self, config: StabilizerConfig, exit_velocity: np.ndarray | None = None):
         self.config = config
@@ -217,7 +219,8 @@ class Stabilizer:
             if (seq - self._contact_since) * FRAME_DT < c.settle_s:
                 return np.zeros(3)
             self.mode, self._exit_since, self._exit_seq = "exit", seq, pred.seq
-            return self.exit_velocity.copy()  # the exit's first frame moves whatever is said
+            if self.exit_velocity.any():  # the exit's first frame moves whatever is said
+                return self.exit_velocity.copy()
         slip = pred.slip and pred.contact and in_contact  # never slip out of contact
         if self.mode == "exit":
             if not slip:

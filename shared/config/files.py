@@ -61,7 +61,8 @@ class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 # Tared Pdc targets of the stabilization campaigns' and the demo's training collections: the
 # paper's 20-80 counts (0.1-0.5 N) lie below the loads the stabilization meets (pinned at 3x the
 # hold force: 105 counts for the marker to the ceiling, ~450, for the box and the watering can;
-# the partner's squeeze of the cup ~270), so these add the loads up to the Pdc ceiling (450).
+# the partner's squeeze of the cup ~270), so these add the loads up to the tanh Pdc map's ceiling
+# (450; physics.pdc_law).
 STABILIZATION_TARGET_PDC = (*TARGET_PDC, 150.0, 250.0, 350.0, 430.0)
 
 QUICK_COLLECT = CollectConfig(

@@ -129,7 +129,9 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
         slip = trace["slip"].astype(bool)
         said = slip[first:]
         pinned = np.flatnonzero(modes == "settle")
-        started = np.flatnonzero(~np.isin(modes, ("idle", "waiting", "settle")))
+        # the exit's first frame; in stores made before it always moved, a trial that said slip
+        # as the settle ended went straight to its first stabilize frame
+        began = exits[0] if len(exits) else first if len(stabilizing) else None
         exit_v = r.get("exit_velocity")
         out.append({
             "feature": r["feature"], "tau": r["tau"], "object": r["object"],
@@ -142,7 +144,7 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
             "exited": bool(len(exits)),
             "pdc_exit": float(trace["pdc"][exits[0] - 1]) if len(exits) and exits[0] else None,
             "said_share": float(said.mean()) if len(said) else None,
-            "alarmed": bool(len(started)) and bool(slip[started[0]]),
+            "alarmed": began is not None and bool(slip[began]),
             "settle_said": float(slip[pinned].mean()) if len(pinned) else None,
         })  # fmt: skip
     return out
@@ -222,9 +224,10 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
 
 
 def alarm_check(cells: list[dict]) -> tuple[str, str, str]:
-    """How often the model already said slip on the pinned, still object: on the frame its exit
-    began (such a trial stabilizes one frame into the exit, whatever the exit does) and over the
-    settle. A measurement: the paper reports no false alarms at the pin."""
+    """How often the model already said slip on the pinned object: on the frame its exit began
+    (still saying it on the next, it stabilizes one frame into the exit, whatever the exit
+    does) and over the settle (the mean of the trials' shares). A measurement: the paper
+    reports no alarms at the pin."""
     alarmed = [c for c in cells if c.get("alarmed")]
     per_object = sorted(Counter(c["object"] for c in alarmed).items())
     settle = [c["settle_said"] for c in cells if c.get("settle_said") is not None]
@@ -233,7 +236,8 @@ def alarm_check(cells: list[dict]) -> tuple[str, str, str]:
             f"{len(alarmed)}/{len(cells)} trials said slip as the exit began"
             + (f" ({', '.join(f'{o} {n}' for o, n in per_object)}; "
                f"{sum(c['held'] for c in alarmed)} held)" if alarmed else "")
-            + (f"; slip said on {np.mean(settle):.0%} of the settle frames" if settle else ""),
+            + (f"; slip said on a mean {np.mean(settle):.0%} of a trial's settle frames"
+               if settle else ""),
             "measured")  # fmt: skip
 
 
@@ -294,7 +298,8 @@ def full_length_md(cells: list[dict], ceiling: float | None) -> str:
 def quiet_success_md(cells: list[dict]) -> str:
     """Success counted over the trials whose model was quiet as the exit began (the mean over
     objects of the held share): a model already saying slip on the pinned object stabilizes
-    one frame into the exit whatever the exit does, so counting it as held flatters it."""
+    one frame into the exit whatever the exit does if it keeps saying so, so counting it as
+    held flatters it."""
     taus = sorted({c["tau"] for c in cells})
     body = []
     for f in sorted({c["feature"] for c in cells}):
@@ -317,11 +322,13 @@ def quiet_success_md(cells: list[dict]) -> str:
 
 def exit_delays(store: ResultStore, rows: list[dict]) -> dict[tuple[str, int], list[int]]:
     """Per (feature, tau_f): frames from the exit's start to the first slip said (the
-    controller's first stabilize frame), over the trials that reached it."""
+    controller's first stabilize frame), over the trials that reached it with their model quiet
+    on the exit's first frame: a model already saying slip at the pin is no reaction to it."""
     delays: dict[tuple[str, int], list[int]] = {}
     for r in rows:
-        mode = store.trace(r["trial"])["mode"].tolist()
-        if "exit" in mode and "stabilize" in mode:
+        trace = store.trace(r["trial"])
+        mode = trace["mode"].tolist()
+        if "exit" in mode and "stabilize" in mode and not trace["slip"][mode.index("exit")]:
             delays.setdefault((r["feature"], r["tau"]), []).append(
                 mode.index("stabilize") - mode.index("exit")
             )

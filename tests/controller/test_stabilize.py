@@ -236,3 +236,13 @@ def test_continuous_ramps_delta_within_each_slip_run_and_restarts_it_in_the_next
     assert [c.mode for c in cmds[3:9]] == ["stabilize"] * 4 + ["hold"] * 2
     assert speeds[9:] == pytest.approx([0.01, 0.02])  # a new episode starts from delta again
     assert ctl.stabilizations == 2
+
+
+def test_a_zero_exit_has_no_forced_frame():
+    """The partner's trials have no exit motion: a slip said on the first contact frame
+    starts eq. (11) on that frame, as before."""
+    ctl = make(exit_velocity=np.zeros(3))
+    cmds = run(ctl, [True, True])
+    assert [c.mode for c in cmds] == ["stabilize", "stabilize"]
+    normal = contact_normal(frame(0).vector()[:19], BASE[:19])
+    np.testing.assert_allclose(cmds[0].linear, 0.02 * normal)

@@ -572,6 +572,40 @@ def test_the_alarm_check_counts_slip_said_on_the_pinned_object():
         [cell("box", True, 0.8), cell("box", True, 0.6, held=False), cell("can", True, 1.0),
          cell("cup", False, 0.0)])  # fmt: skip
     assert measured == ("3/4 trials said slip as the exit began (box 2, can 1; 2 held); "
-                        "slip said on 60% of the settle frames")  # fmt: skip
+                        "slip said on a mean 60% of a trial's settle frames")  # fmt: skip
     assert verdict == "measured" and "pinned object" in name
     assert alarm_check([cell("cup", False, None)])[1] == "0/1 trials said slip as the exit began"
+
+
+def test_closed_loop_reads_the_pinned_alarm_from_the_traces_and_the_delays_leave_it_out(
+    tmp_path,
+):
+    """From real stored traces: a trial whose model said slip on the exit's first frame is
+    alarmed (and so is an old store's trial that went from the settle straight to stabilizing);
+    the exit delays count only the trials whose model was quiet there."""
+    from slipguard.experiments.report import closed_loop, exit_delays
+    from slipguard.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path / "plane")
+    runs = {  # modes and slip said per frame
+        0: (["waiting", "settle", "settle", "exit", "exit", "exit", "stabilize"],
+            [0, 1, 0, 0, 0, 0, 1]),  # quiet at the exit: reacts 3 frames in
+        1: (["waiting", "settle", "settle", "exit", "stabilize", "stabilize"],
+            [0, 1, 1, 1, 1, 1]),  # alarmed: said slip on the exit's first frame
+        2: (["waiting", "settle", "settle", "stabilize", "stabilize"],
+            [0, 1, 1, 1, 1]),  # an old store's trial that never exited
+    }  # fmt: skip
+    rows = []
+    for trial, (modes, slip) in runs.items():
+        n = len(modes)
+        row = {"trial": trial, "feature": "delta", "tau": 0, "object": "box",
+               "dropped": False, "slide_onset": -1, "exit_velocity": [0.0, 0.0, 0.05],
+               "pinned_force": 7.0}  # fmt: skip
+        store.add(row, {"mode": np.array(modes), "slip": np.array(slip, bool),
+                        "pdc": np.full(n, 100.0)})  # fmt: skip
+        rows.append(row)
+    cells = closed_loop(store, rows)
+    assert [c["alarmed"] for c in cells] == [False, True, True]
+    assert [c["exited"] for c in cells] == [True, True, False]
+    assert [c["settle_said"] for c in cells] == [0.5, 1.0, 1.0]
+    assert exit_delays(store, rows) == {("delta", 0): [3]}
