@@ -452,6 +452,7 @@ def joined_stack(endpoint: str, prefix: str) -> Iterator[StackDriver]:
     with zenoh.open(zenoh_config("client", [], [endpoint])) as session:
         driver = StackDriver(session, Keys(prefix), record="controller", watch=True)
         try:
+            driver.wait_present()  # its tokens reach a session that just joined late, if busy
             yield driver
         finally:
             driver.close()

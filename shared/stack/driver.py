@@ -43,6 +43,7 @@ from slipguard.messages import (
 TRIAL_SERVICES = ("sensor", "predictor", "controller", "arm")  # reset order; the arm starts it
 COLLECT_SERVICES = ("sensor", "controller", "arm")  # a collection trial follows no model
 QUERY_TIMEOUT_S = 20.0  # the arm builds a pybullet world before it replies
+PRESENT_S = 600.0  # a joined stack whose services are not all seen in 10 min is not there
 SETTLE_S = 2.0  # at most, after the result, for the trial's last messages to arrive
 RECORD = ("bus", "controller")  # where a recording driver takes the trace from
 
@@ -98,6 +99,18 @@ class StackDriver:
         replies = self.session.liveliness().get(self.keys.alive(), timeout=QUERY_TIMEOUT_S)
         here = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None}
         return [s for s in services if s not in here]
+
+    def wait_present(self, services: tuple[str, ...] = TRIAL_SERVICES,
+                     timeout_s: float = PRESENT_S) -> None:  # fmt: skip
+        """Block until every service's liveliness token is seen from this session (a session
+        that just joined a stack can see its tokens arrive late on a busy machine); TrialError
+        naming the missing ones after `timeout_s`."""
+        deadline = time.monotonic() + timeout_s
+        while gone := self._missing(services):
+            if time.monotonic() > deadline:
+                raise TrialError(f"no liveliness token from {', '.join(gone)} after "
+                                 f"{timeout_s:g} s (under {self.keys.alive()})")  # fmt: skip
+            time.sleep(0.2)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]
