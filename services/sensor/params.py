@@ -13,6 +13,9 @@ from dataclasses import dataclass
 
 from slipguard.skin_mechanics import DEFAULT_PDC_LAW, PDC_LAWS
 
+PDC_PA_PER_COUNT = 36.5  # manual: Pdc 0.0365 kPa/bit
+PAC_PA_PER_COUNT = 0.37  # manual: Pac 0.37 Pa/bit
+
 # Mean no-contact electrode levels of the two Penn sensors (cork_pdc100_1cm_01, frames 0-500,
 # average of finger_0 and finger_1), E1..E19. Each simulated sensor scatters around these.
 PENN_ELECTRODE_REST = (
@@ -48,14 +51,14 @@ class BioTacParams:
     # squeezes reach +526 (median squeeze maximum +384), above the tanh ceiling. "tanh" stays
     # the rig; "biotac-fem" measures what the ceiling does to the campaigns.
     pdc_law: str = DEFAULT_PDC_LAW
-    pdc_pa_per_count: float = 36.5  # manual: 0.0365 kPa/bit
+    pdc_pa_per_count: float = PDC_PA_PER_COUNT
     pdc_gain_spread: float = 0.08  # relative std of the gain between sensors (tuned)
     fluid_tau_s: float = 0.030  # first-order fluid lag, "tens of ms" (docs/design.md §6)
     pdc_rest_range: tuple[float, float] = (776.0, 864.0)  # Penn rest levels, per sensor
     pdc_noise_counts: float = 0.3  # Penn rest std 0.0-0.6 counts (before rounding)
 
     # --- Pac: AC-coupled dynamic pressure (manual: 0.37 Pa/bit, band ~10-1040 Hz) -----------
-    pac_per_pdc: float = 36.5 / 0.37  # Pac counts per Pdc count of pressure (manual gains)
+    pac_per_pdc: float = PDC_PA_PER_COUNT / PAC_PA_PER_COUNT  # Pac counts per Pdc count
     # Pac falls while Pdc rises: Penn squeeze ramps give Pac offset ~ -1.2 s * dPdc/dt, the
     # high-pass of a ramp with this gain and sign (model: -98.6 * 15.9 ms = -1.57 s).
     pac_sign: float = -1.0

@@ -320,18 +320,15 @@ def quiet_success_md(cells: list[dict]) -> str:
     )
 
 
-def exit_delays(store: ResultStore, rows: list[dict]) -> dict[tuple[str, int], list[int]]:
+def exit_delays(cells: list[dict]) -> dict[tuple[str, int], list[int]]:
     """Per (feature, tau_f): frames from the exit's start to the first slip said (the
-    controller's first stabilize frame), over the trials that reached it with their model quiet
-    on the exit's first frame: a model already saying slip at the pin is no reaction to it."""
+    controller's first stabilize frame; `closed_loop`'s response), over the trials that reached
+    it with their model quiet on the exit's first frame: a model already saying slip at the pin
+    is no reaction to it."""
     delays: dict[tuple[str, int], list[int]] = {}
-    for r in rows:
-        trace = store.trace(r["trial"])
-        mode = trace["mode"].tolist()
-        if "exit" in mode and "stabilize" in mode and not trace["slip"][mode.index("exit")]:
-            delays.setdefault((r["feature"], r["tau"]), []).append(
-                mode.index("stabilize") - mode.index("exit")
-            )
+    for c in cells:
+        if c["response"] is not None and not c["alarmed"]:
+            delays.setdefault((c["feature"], c["tau"]), []).append(c["response"])
     return delays
 
 
@@ -551,9 +548,9 @@ def write_report(
         parts += [body.replace("# ", "## ", 1), f"### {name}: paper vs ours",
                   findings_md(findings(rows))]  # fmt: skip
         if name == "plane":
-            delays = exit_delays(store, rows)
+            cells = closed_loop(store, rows)  # reads every trace once
+            delays = exit_delays(cells)
             parts.append(plane_why(rows, delays, stored_physics(root)))
-            cells = closed_loop(store, rows)
             parts += [
                 "### plane: closed-loop timing and lead on sliding",
                 timing_md(cells),

@@ -608,4 +608,4 @@ def test_closed_loop_reads_the_pinned_alarm_from_the_traces_and_the_delays_leave
     assert [c["alarmed"] for c in cells] == [False, True, True]
     assert [c["exited"] for c in cells] == [True, True, False]
     assert [c["settle_said"] for c in cells] == [0.5, 1.0, 1.0]
-    assert exit_delays(store, rows) == {("delta", 0): [3]}
+    assert exit_delays(cells) == {("delta", 0): [3]}
