@@ -83,8 +83,9 @@ P_THRESH_COUNTS = 8.0  # contact threshold on tared Pdc (original code)
 DQ_THRESH_M = 5e-5  # end-effector displacement per frame above which a contact frame is slip
 # The arm never presses harder than this (N): about twice the heaviest object's hold force (the
 # watering can, m g / (2 mu) = 4.9 N), so every object can be held with margin and none is
-# crushed by a controller that keeps pressing. A force, not a Pdc count: tared Pdc saturates
-# (~450 counts at ~4 N) below the heavy objects' hold forces.
+# crushed by a controller that keeps pressing. A force, not a Pdc count: the counts per newton
+# are the sensor's (physics.pdc_law), and on the tanh map tared Pdc saturates (~450 counts at
+# ~4 N) below the heavy objects' hold forces.
 PRESS_LIMIT_N = 10.0
 ISO_10218_REDUCED_SPEED_M_S = 0.25  # ISO 10218-1:2011 §5.6: collaborative reduced speed
 

@@ -163,10 +163,11 @@ def _fem_law() -> TipLaw:
 # 3.0-4.1 kPa per N of contact force, with no sign of saturation up to the source's 1.54 N.
 BIOTAC_FEM_FLUID_PA = (100.0, 250.0, 429.0, 641.0, 886.0, 1178.0, 1510.0, 1893.0, 2330.0,
                        2821.0, 3370.0, 3990.0, 4689.0, 5476.0, 6300.0)  # fmt: skip
-# The sensor's Pdc map (physics.pdc_law): "tanh", 170 counts/N with a tanh ceiling at 450
-# counts (services/sensor/params.py), or "biotac-fem", the fluid pressure above.
+# The sensor's Pdc map (physics.pdc_law): "biotac-fem", the fluid pressure above (the default:
+# the Penn squeezes reach +526 counts, past the tanh ceiling), or "tanh", 170 counts/N with a
+# tanh ceiling at 450 counts (services/sensor/params.py), the rig of stores made before.
 PDC_LAWS = ("tanh", "biotac-fem")
-DEFAULT_PDC_LAW = "tanh"
+DEFAULT_PDC_LAW = "biotac-fem"
 
 
 HERTZ_TIP = PowerLawTip("hertz", _HERTZ, 1.5)

@@ -15,6 +15,13 @@ from slipguard.skin_mechanics import DEFAULT_PDC_LAW, PDC_LAWS
 
 PDC_PA_PER_COUNT = 36.5  # manual: Pdc 0.0365 kPa/bit
 PAC_PA_PER_COUNT = 0.37  # manual: Pac 0.37 Pa/bit
+# Pac's gain on the fluid pressure, calibrated on the Penn presses: with the manual's ratio
+# (36.5 / 0.37 = 98.6 Pac counts per Pdc count) the simulated presses answer a Pdc ramp with
+# -1.495 Pac counts per count/s (realism's pac_press_ramp_gain, 12 trials at 150 counts),
+# the 59 Penn squeezes' presses with -1.068 (median; -1.157..-0.677): the ratio scales the
+# gain. A ramp measures only gain x high-pass time constant; the 10 Hz corner stays the
+# manual's, since it also shapes the rest vibration and the 30-200 Hz band of §2.4.
+PAC_RAMP_CALIBRATION = 1.068 / 1.495
 
 # Mean no-contact electrode levels of the two Penn sensors (cork_pdc100_1cm_01, frames 0-500,
 # average of finger_0 and finger_1), E1..E19. Each simulated sensor scatters around these.
@@ -39,17 +46,18 @@ class BioTacParams:
     # --- Pdc: fluid pressure (manual: 0.0365 kPa/bit, saturates near 2 N) -------------------
     # P = F / A_eff while the fluid carries the load: 170 counts/N * 36.5 Pa = 6.2 kPa/N, i.e.
     # A_eff ~ 160 mm^2 of fluid-backed skin; tanh saturation as the skin reaches the core.
-    # Gives the paper's targets 20/50/80 counts at 0.12/0.30/0.49 N and +290 at 2 N (Penn
+    # On the tanh map the paper's targets 20/50/80 counts lie at 0.12/0.30/0.49 N, +290 at 2 N (Penn
     # squeezes: +100..+335).
     pdc_gain_counts_per_n: float = 170.0
     pdc_sat_counts: float = 450.0  # tanh ceiling of tared Pdc (tuned: Penn max ~ +470)
-    # pdc_law "biotac-fem" (physics.pdc_law) replaces that map by the FE model's fluid pressure
-    # over force (skin_mechanics.BIOTAC_FEM_FLUID_PA, 82-112 counts/N over 0-1.5 N), continued
-    # past the source's 1.54 N at its last slope, without a ceiling below the ADC's; the
-    # sensor's gain spread scales it too. The sources disagree: the manual has Pdc saturating
-    # near 2 N (the tanh knee), the FE model shows no saturation up to its 1.54 N, and the Penn
-    # squeezes reach +526 (median squeeze maximum +384), above the tanh ceiling. "tanh" stays
-    # the rig; "biotac-fem" measures what the ceiling does to the campaigns.
+    # pdc_law "biotac-fem" (physics.pdc_law, the default) replaces that map by the FE model's
+    # fluid pressure over force (skin_mechanics.BIOTAC_FEM_FLUID_PA, 82-112 counts/N over
+    # 0-1.5 N), continued past the source's 1.54 N at its last slope, without a ceiling below
+    # the ADC's; the sensor's gain spread scales it too. The sources disagree: the manual has
+    # Pdc saturating near 2 N (the tanh knee), the FE model shows no saturation up to its
+    # 1.54 N, and the Penn squeezes reach +526 (median squeeze maximum +384), above the tanh
+    # ceiling. Real recordings outweigh a tuned ceiling: the FE map is the rig, "tanh" the rig
+    # of the stores made before it.
     pdc_law: str = DEFAULT_PDC_LAW
     pdc_pa_per_count: float = PDC_PA_PER_COUNT
     pdc_gain_spread: float = 0.08  # relative std of the gain between sensors (tuned)
@@ -58,9 +66,9 @@ class BioTacParams:
     pdc_noise_counts: float = 0.3  # Penn rest std 0.0-0.6 counts (before rounding)
 
     # --- Pac: AC-coupled dynamic pressure (manual: 0.37 Pa/bit, band ~10-1040 Hz) -----------
-    pac_per_pdc: float = PDC_PA_PER_COUNT / PAC_PA_PER_COUNT  # Pac counts per Pdc count
-    # Pac falls while Pdc rises: Penn squeeze ramps give Pac offset ~ -1.2 s * dPdc/dt, the
-    # high-pass of a ramp with this gain and sign (model: -98.6 * 15.9 ms = -1.57 s).
+    # Pac counts per Pdc count of fluid pressure (70.5); Pac falls while Pdc rises: a ramp's
+    # Pac offset is -70.5 * 15.9 ms = -1.12 s * dPdc/dt (the Penn presses: -1.07, above).
+    pac_per_pdc: float = PDC_PA_PER_COUNT / PAC_PA_PER_COUNT * PAC_RAMP_CALIBRATION
     pac_sign: float = -1.0
     pac_band_hz: tuple[float, float] = (10.0, 1040.0)  # manual, first-order edges
     pac_centre_range: tuple[float, float] = (2028.0, 2058.0)  # Penn rest means, per sensor

@@ -12,11 +12,15 @@ Every statistic is computed per trial on one class of frames and then summarised
 - Electrode changes are also given per tared Pdc count; each source is compared with the
   simulated trials of its load (`matched_sim`: the Penn squeezes hold at ~150 counts, the
   slide CSVs at ~34; `REALISM_COLLECT` collects at 35 and 150).
-- ``hold``: contact frames not known to slip (label 0, or -2 = contact with unknown slip state)
-  in runs of at least `HOLD_MIN_RUN` frames: a contact held for 0.1 s, not a momentary dip of
-  the arm's speed in the middle of a slide (the BioTac-slide set has 1-4 frame dips).
-  The Penn recordings have no kinematics (all contact frames are -2): their hold is the
-  squeeze-and-hold phase `penn_phases` finds from the signals.
+- ``press`` and ``hold``: contact frames not known to slip (label 0, or -2 = contact with
+  unknown slip state) in runs of at least `HOLD_MIN_RUN` frames (a contact held for 0.1 s, not
+  a momentary dip of the arm's speed in the middle of a slide: the BioTac-slide set has 1-4
+  frame dips), split where tared Pdc first reaches `SETTLED_FRACTION` of the run's held level
+  (`settle`): the press before, the hold after. The Penn recordings have no kinematics (all
+  contact frames are -2): their run is the squeeze-and-hold phase `penn_phases` finds from the
+  signals. The split is what makes the holds comparable: a Penn squeeze holds for seconds after
+  a press of ~0.8 s, while a collection slip trial slides as soon as its target is reached
+  (§3.2), so its pre-slide frames are mostly press, where the AC-coupled Pac follows the ramp.
 - ``slide``: slip frames (label 1); for the Penn recordings the slide phase of `penn_phases`
   (signed counts, unlike the rectified BioTac-slide set).
 - ``all``: every frame.
@@ -61,6 +65,7 @@ from slipguard.tactile.labels import displacement_per_frame
 REST_WINDOW = 100  # frames of the leading rest run used for rest statistics (1 s)
 MIN_FRAMES = 20  # frames a class needs in a trial before that trial contributes (0.2 s)
 HOLD_MIN_RUN = 10  # consecutive non-slip contact frames that make a hold (0.1 s)
+SETTLED_FRACTION = 0.9  # a press ends where tared Pdc first reaches this share of its hold
 
 _E = slice(0, N_ELECTRODES)
 _PAC = slice(N_ELECTRODES, N_ELECTRODES + PAC_PER_FRAME)
@@ -74,6 +79,7 @@ class Frames:
     raw: np.ndarray  # (n, 44) counts
     tared: np.ndarray  # (n, 44) counts - baseline
     speed: np.ndarray  # (n,) m/s, NaN without kinematics
+    pdc_rate: np.ndarray  # (n,) counts/s, the tared Pdc's rate over the whole trial
 
 
 @dataclass(frozen=True)
@@ -134,6 +140,14 @@ def _per_pdc(per_frame: Callable[[np.ndarray], np.ndarray]) -> Callable[[Frames]
     return fn
 
 
+def _ramp_gain(f: Frames) -> float:
+    """Least-squares slope through the origin of the frame mean of tared Pac against the Pdc
+    rate: an AC coupling's answer to a ramp (G * tau of a first-order high-pass)."""
+    rate, pac = f.pdc_rate, np.mean(f.tared[:, _PAC], axis=1)
+    power = float(rate @ rate)
+    return float(rate @ pac) / power if power > 0 else math.nan
+
+
 def _slope_per_s(x: np.ndarray) -> float:
     """Least-squares slope of a series sampled at FRAME_HZ, per second: a drift rate that does
     not grow with the length of the contact."""
@@ -176,6 +190,11 @@ STATS: tuple[Stat, ...] = (
          lambda f: np.percentile(f.tared[:, _PDC], 95)),
     Stat("pdc_slide_median", "slide", "counts", "median tared Pdc",
          _median_of(_IDENT, _PDC, True)),
+    Stat("pdc_press_rate", "press", "counts/s", "median rate of tared Pdc",
+         lambda f: np.median(f.pdc_rate)),
+    Stat("pac_press_ramp_gain", "press", "counts/(count/s)",
+         "least-squares slope through 0 of the frame mean of tared Pac on the Pdc rate "
+         "(the AC coupling's ramp response)", _ramp_gain, sign_sensitive=True),
     Stat("electrode_hold_mean_change", "hold", "counts",
          "median over frames of the mean tared electrode (signed)",
          _median_of(_each(np.mean, 1), _E, True), sign_sensitive=True),
@@ -263,13 +282,27 @@ def frame_classes(trial: Trial) -> dict[str, np.ndarray]:
         for name in ("hold", "slide"):
             classes[name] = np.zeros(len(label), dtype=bool)
             classes[name][phases[name]] = True
+    classes["press"], classes["hold"] = settle(classes["hold"], trial.tared()[:, _PDC])
     return classes
+
+
+def settle(held: np.ndarray, pdc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(press, hold) masks of the runs of `held`: each run's frames before tared `pdc` first
+    reaches SETTLED_FRACTION of the run's held level (the median of its second half), and the
+    frames from there on."""
+    press, hold = np.zeros_like(held), np.zeros_like(held)
+    for start, stop in runs(held):
+        level = np.median(pdc[(start + stop) // 2 : stop])
+        settled = start + int(np.argmax(pdc[start:stop] >= SETTLED_FRACTION * level))
+        press[start:settled], hold[settled:stop] = True, True
+    return press, hold
 
 
 def trial_stats(trial: Trial, masks: dict[str, np.ndarray] | None = None) -> dict[str, float]:
     """Every statistic of `STATS` for one trial (NaN where the trial cannot define it); `masks`
     are its `frame_classes` when already found."""
     raw, tared, speed = trial.raw(), trial.tared(), fingertip_speed(trial)
+    rate = np.gradient(tared[:, _PDC]) * FRAME_HZ if len(tared) > 1 else np.zeros(len(tared))
     masks = frame_classes(trial) if masks is None else masks
     tared_rec, rectified = trial.meta.get("tared", False), trial.meta.get("rectified", False)
     out = {}
@@ -279,7 +312,7 @@ def trial_stats(trial: Trial, masks: dict[str, np.ndarray] | None = None) -> dic
         if skip or np.count_nonzero(mask) < MIN_FRAMES:
             out[stat.name] = math.nan
         else:
-            out[stat.name] = float(stat.fn(Frames(raw[mask], tared[mask], speed[mask])))
+            out[stat.name] = float(stat.fn(Frames(raw[mask], tared[mask], speed[mask], rate[mask])))
     return out
 
 
@@ -435,6 +468,10 @@ def why_not_comparable(stat: Stat, sim: dict, real: dict, trials: Sequence[Trial
             stat.frames == "rest" and tared,
             "tared by the dataset and in contact from frame 0: no rest",
         ),
+        (
+            stat.frames == "press" and tared,
+            "tared by the dataset and in contact from frame 0: no press recorded",
+        ),
         (stat.needs_raw and tared, "counts tared by the dataset: no raw levels"),
         (stat.sign_sensitive and rectified, "rectified |x - rest| counts: sign and spread lost"),
         (
@@ -442,6 +479,10 @@ def why_not_comparable(stat: Stat, sim: dict, real: dict, trials: Sequence[Trial
             "no slip labels (no kinematics): no slide frames",
         ),
         (stat.frames == "hold", f"no contact held {HOLD_MIN_RUN} frames without sliding"),
+        (
+            stat.frames == "press",
+            f"no press of {MIN_FRAMES} frames before a contact held without sliding",
+        ),
     )
     return next((why for applies, why in reasons if applies),
                 f"no trial has {MIN_FRAMES} {stat.frames} frames")  # fmt: skip

@@ -59,11 +59,11 @@ class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 
 # Tared Pdc targets of the stabilization campaigns' and the demo's training collections: the
-# paper's 20-80 counts (0.1-0.5 N) lie below the loads the stabilization meets (pinned at 3x the
-# hold force: 105 counts for the marker to the ceiling, ~450, for the box and the watering can;
-# the partner's squeeze of the cup ~270), so these add the loads up to the tanh Pdc map's ceiling
-# (450; physics.pdc_law).
-STABILIZATION_TARGET_PDC = (*TARGET_PDC, 150.0, 250.0, 350.0, 430.0)
+# paper's 20-80 counts (0.2-0.8 N on the FE Pdc map, physics.pdc_law) lie below the loads the
+# stabilization meets (pinned at 3x the hold force: ~65 counts for the marker, ~200 for the cup,
+# ~800 for the box, ~1,050 for the watering can: tared Pdc before the plane exits on this map),
+# so these add the loads up to 1,000 counts, about the arm's 10 N press limit (PRESS_LIMIT_N).
+STABILIZATION_TARGET_PDC = (*TARGET_PDC, 150.0, 300.0, 500.0, 750.0, 1000.0)
 
 QUICK_COLLECT = CollectConfig(
     objects=["ball", "box", "tape"], target_pdc=[50.0], repetitions=2

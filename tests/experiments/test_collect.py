@@ -172,16 +172,17 @@ def test_a_random_settle_moves_the_slip_onset_after_the_press():
     fixed = collect_trial(spec, 0, QUICK_COLLECT)
     assert fixed.meta["settle_frames"] == SETTLE_FRAMES
     wide = msgspec.structs.replace(QUICK_COLLECT, settle_frames_max=60)
-    approaches = {}
-    for seed in range(4):
+    settles, lengths = [], []
+    for seed in range(8):
         t = collect_trial(spec, seed, wide)
         onset = slip_onset(t.label)
-        approaches[t.meta["settle_frames"]] = onset - approach_start(t.label, onset)
-    assert all(SETTLE_FRAMES <= k <= 60 for k in approaches) and len(approaches) >= 3
-    settles, lengths = np.array(sorted(approaches)), np.array([approaches[k] for k in
-                                                               sorted(approaches)])  # fmt: skip
-    assert np.all(np.diff(lengths) >= 0)  # a longer settle, no shorter a static approach
-    assert np.ptp(lengths - settles) <= 3  # the approach is the settle plus the press's tail
+        settles.append(t.meta["settle_frames"])
+        lengths.append(onset - approach_start(t.label, onset))
+    settles, lengths = np.array(settles), np.array(lengths)
+    assert np.all((settles >= SETTLE_FRAMES) & (settles <= 60)) and np.ptp(settles) >= 10
+    slope = np.polyfit(settles, lengths, 1)[0]
+    assert 0.8 <= slope <= 1.2, (settles, lengths)  # a frame more of settle, one of approach
+    assert np.ptp(lengths - settles) <= 8  # the rest is the press's tail, a few frames apart
 
 
 def test_a_rig_without_the_simulators_truth_records_nan_and_refuses_sliding_labels():

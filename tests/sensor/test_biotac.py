@@ -196,9 +196,10 @@ def _settled_pdc(model: BioTacModel, fn: float) -> float:
     return float(out["pdc"][-15:].mean() - model.rest_levels[41])
 
 
-def test_pdc_rises_monotonically_with_force_and_matches_the_targets():
+def test_the_tanh_pdc_map_rises_with_force_matches_the_targets_and_saturates():
     forces = [0.05, 0.12, 0.3, 0.5, 1.0, 2.0, 3.0, 5.0]
-    tared = [_settled_pdc(BioTacModel(6), f) for f in forces]
+    tanh = BioTacParams(pdc_law="tanh")
+    tared = [_settled_pdc(BioTacModel(6, params=tanh), f) for f in forces]
     assert all(b > a for a, b in zip(tared, tared[1:], strict=False))
     assert 10 < tared[1] < 35 and 35 < tared[2] < 70 and 65 < tared[3] < 110  # 20/50/80 targets
     assert 230 < tared[5] < 350  # ~+300 near 2 N (Penn squeezes +100..+335)

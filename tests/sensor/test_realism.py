@@ -27,6 +27,8 @@ from slipguard.sensor import realism as rz
 from slipguard.skin_mechanics import SKIN_E_EFFECTIVE_PA
 
 REST, HOLD, SLIDE = 120, 90, 90  # frames of the synthetic trial's three phases
+PRESS = 20  # the hold's first frames: tared Pdc 2, 4, ..., 40, then 50 (settled at 0.9 x 50)
+PRESS_PAC = -0.5 * np.array([0.0] + [200.0] * 18 + [600.0])  # -0.5 s x the press's Pdc rate
 E_REST = 3300.0 + 10.0 * np.arange(N_ELECTRODES)  # electrode rest levels 3300..3480
 
 
@@ -47,6 +49,9 @@ def synthetic_trial(rest: int = REST, hold: int = HOLD, slide: int = SLIDE) -> d
     pac = pac_mid[:, None] + pac_amp[:, None] * alternate
     pdc = np.choose(phase, [800.0, 850.0, 830.0]) + np.where((phase == 0) & odd, 2.0, 0.0)
     pdc[rz.REST_WINDOW : rest] = 804  # still no contact, but past the rest window
+    press = min(PRESS, hold)  # the ramp's rate (np.gradient): 0 at its first frame (804 before
+    pdc[rest : rest + press] = 800.0 + 2.0 * np.arange(1, press + 1)  # it), 6/frame at its last
+    pac[rest : rest + press] += PRESS_PAC[:press, None] - 4.0  # about 2048, not the hold's 2052
     tdc = np.choose(phase, [2000.0, 2010.0, 2010.0])
     tac = np.choose(phase, [2050.0, 2045.0, 2045.0]) + np.where((phase == 0) & odd, 4.0, 0.0)
     tip = np.zeros((n, 3))
@@ -81,9 +86,11 @@ EXPECTED = {
     "tdc_rest_std": 0.0,
     "tac_rest_level": 2052.0,
     "tac_rest_std": 2.0,
-    "pdc_contact_median": 40.0,  # 90 frames at +50, 90 at +30
+    "pdc_contact_median": 30.0,  # 20 press frames at +2..+40, 70 at +50, 90 at +30
     "pdc_contact_p95": 50.0,
     "pdc_slide_median": 30.0,
+    "pdc_press_rate": 200.0,  # 2 counts a frame
+    "pac_press_ramp_gain": -0.5,
     "electrode_hold_mean_change": (-40 * 10 + 19 * 9) / 19,
     "electrode_hold_min_change": -40.0,
     "electrode_hold_max_change": 19.0,
@@ -125,7 +132,8 @@ def test_frame_classes() -> None:
     masks = rz.frame_classes(synthetic_trial())
     assert masks["rest"].sum() == 100 and masks["rest"][:100].all()  # 1 s, as the baseline
     assert masks["contact"].sum() == HOLD + SLIDE
-    assert masks["hold"].sum() == HOLD and masks["slide"].sum() == SLIDE
+    assert masks["hold"].sum() == HOLD - PRESS and masks["slide"].sum() == SLIDE
+    assert masks["press"].sum() == PRESS and masks["press"][REST : REST + PRESS].all()
     short = rz.frame_classes(synthetic_trial(rest=30))
     assert short["rest"].sum() == 30  # the leading rest run only
 
@@ -159,7 +167,9 @@ def test_channel_stats_summarise_over_trials() -> None:
             "unit": "counts",
         }
     )
-    assert stats["pdc_contact_median"]["median"] == pytest.approx(50.0)
+    assert stats["pdc_contact_median"]["median"] == pytest.approx(
+        EXPECTED["pdc_contact_median"] + 10
+    )
     assert stats["pdc_contact_median"]["n_trials"] == 3
     empty = rz.channel_stats([])
     assert all(s["n_trials"] == 0 and math.isnan(s["median"]) for s in empty.values())
@@ -346,4 +356,29 @@ def test_hold_needs_a_run_of_frames() -> None:
     trial = synthetic_trial()
     trial.label[REST + HOLD + 40 : REST + HOLD + 43] = LABEL_STATIC  # a 3-frame speed dip
     masks = rz.frame_classes(trial)
-    assert masks["hold"].sum() == HOLD and masks["contact"].sum() == HOLD + SLIDE
+    assert masks["hold"].sum() == HOLD - PRESS and masks["contact"].sum() == HOLD + SLIDE
+
+
+def test_the_press_splits_from_the_hold_where_pdc_settles() -> None:
+    """A hold run's frames before tared Pdc reaches SETTLED_FRACTION of its held level are the
+    press; a run already at its level has none."""
+    pdc = np.array([0, 10, 20, 30, 40, 46, 50, 50, 50, 50, 0, 50, 50], dtype=float)
+    held = np.array([0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1, 1], dtype=bool)
+    press, hold = rz.settle(held, pdc)
+    np.testing.assert_array_equal(np.flatnonzero(press), [1, 2, 3, 4])  # 46 >= 0.9 x 50
+    np.testing.assert_array_equal(np.flatnonzero(hold), [5, 6, 7, 8, 9, 11, 12])
+
+
+def test_simulated_presses_answer_a_ramp_as_the_penn_presses_do(real) -> None:
+    """The Pac gain's calibration (params.PAC_RAMP_CALIBRATION): simulated presses of the
+    realism collection and the Penn squeezes' presses, the same statistic on both."""
+    from slipguard.config.files import REALISM_COLLECT
+    from slipguard.experiments.collect import collect_trial, plan_trials
+
+    specs = [s for s in plan_trials(REALISM_COLLECT, 0) if s.target_pdc == 150.0][:2]
+    sim = rz.channel_stats([collect_trial(s, 0, REALISM_COLLECT) for s in specs])
+    penn = rz.channel_stats([t for t in real if t.meta["source"] == rz.PENN_SOURCE])
+    gain = "pac_press_ramp_gain"
+    assert sim[gain]["n_trials"] == 2 and penn[gain]["n_trials"] >= 50
+    assert penn[gain]["min"] <= sim[gain]["median"] <= penn[gain]["max"]
+    assert penn[gain]["max"] < 0  # Pac falls while Pdc rises, on the real sensor too
