@@ -7,9 +7,10 @@ rows come from the same `tactile.features` code on each real trial's tared frame
 
 Per file (a Penn trial group, both fingers pooled; a slide CSV sample) and model, two shares:
 
-- false alarms: held frames called slip, the realism report's hold class (`frame_classes`).
-  Penn: the squeeze-and-hold phase of `sensor.realism.penn_phases`; slide CSVs: static frames
-  of the velocity rule (§3.3) in runs of at least HOLD_MIN_RUN (not a speed dip mid-slide).
+- false alarms: held frames called slip, the realism report's press and hold classes
+  together (`frame_classes`). Penn: the squeeze-and-hold phase of `sensor.realism.penn_phases`,
+  the squeeze included; slide CSVs: static frames of the velocity rule (§3.3) in runs of at
+  least HOLD_MIN_RUN (not a speed dip mid-slide).
 - hits: sliding frames called slip. Penn: the slide phase; slide CSVs: the slip frames.
 
 A model of horizon tau answers for frame t + tau, so frame t counts when t + tau lies in the
@@ -122,10 +123,10 @@ def judged_frames(
     trial: Trial, tau: int, classes: dict[str, np.ndarray] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """(hold, slide) masks of the frames a horizon-tau model is judged on: the realism report's
-    own hold and slide classes (`frame_classes`: Penn phases; held runs and slip frames of the
-    velocity rule; pass them when already found), shifted by tau (module docstring)."""
+    own classes (`frame_classes`: Penn phases; held runs and slip frames of the velocity rule;
+    pass them when already found), the press with the hold, shifted by tau (module docstring)."""
     classes = frame_classes(trial) if classes is None else classes
-    return shift(classes["hold"], tau), shift(classes["slide"], tau)
+    return shift(classes["press"] | classes["hold"], tau), shift(classes["slide"], tau)
 
 
 def file_of(trial: Trial) -> str:

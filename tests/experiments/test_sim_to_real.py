@@ -13,6 +13,7 @@ from slipguard.data.dataset import Trial
 from slipguard.experiments import sim_to_real as s2r
 from slipguard.predictor.runtime import SlipModel, load_registry
 from slipguard.sensor import importers as im
+from slipguard.sensor.realism import penn_phases
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +44,7 @@ def test_shift_and_judged_frames(real: list[Trial]) -> None:
     hold0, slide0 = s2r.judged_frames(penn, 0)
     hold10, _ = s2r.judged_frames(penn, 10)
     assert hold0.sum() > 300 and slide0.sum() > 100 and not (hold0 & slide0).any()
+    assert np.flatnonzero(hold0)[0] == penn_phases(penn)["hold"].start  # the squeeze is held too
     assert (
         hold10.sum() == hold0.sum() and np.flatnonzero(hold10)[0] == np.flatnonzero(hold0)[0] - 10
     )
