@@ -16,10 +16,21 @@ from pathlib import Path
 BASELINE = Path("docs") / "report" / "realism" / "realism.json"
 
 
+CHECKOUT = Path(__file__).resolve().parents[2]  # shared/cli/realism.py -> the checkout
+
+
 def default_baseline() -> Path | None:
     """The committed realism.json of the checkout (this file's repo root), else of the cwd."""
-    checkout = Path(__file__).resolve().parents[2]  # shared/cli/realism.py -> the checkout
-    return next((b / BASELINE for b in (checkout, Path.cwd()) if (b / BASELINE).is_file()), None)
+    return next((b / BASELINE for b in (CHECKOUT, Path.cwd()) if (b / BASELINE).is_file()), None)
+
+
+def shown(path: Path) -> str:
+    """How the report names a baseline: relative to the checkout or the cwd when inside one,
+    so a committed report carries no machine's paths."""
+    for root in (CHECKOUT, Path.cwd()):
+        if path.resolve().is_relative_to(root.resolve()):
+            return str(path.resolve().relative_to(root.resolve()))
+    return str(path)
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:
@@ -133,7 +144,9 @@ def run(args: argparse.Namespace) -> int:
         sources = sorted({str(t.meta.get("source")) for t in real})
         baselines = None if baseline is None else load_baselines(baseline, sources)
         appendix = _sim_to_real(args, real, Path(tmp)) if args.sim_to_real else ""
-        report = write_report(sim, real, args.out, baselines, str(baseline), appendix)
+        report = write_report(
+            sim, real, args.out, baselines, None if baseline is None else shown(baseline), appendix
+        )
     print(report.read_text())
     print(f"\nreport: {report}")
     if baseline is None:

@@ -145,6 +145,7 @@ def test_realism_report_on_simulated_and_real(dataset, tmp_path, real_root):
     text = (tmp_path / "r" / "realism.md").read_text()
     assert "simulated trials at 50 tared counts (dataset" in text  # the training loads named
     assert "pac_rest_frame_std" in text and "| sim" in text.replace("sim median", "| sim")
+    assert "minus in `docs/report/realism/realism.json`" in text  # the checkout's, no machine path
     for png in ("traces_sim.png", "compare_penn-haptics.png", "compare_biotac-slide.png"):
         assert (tmp_path / "r" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
