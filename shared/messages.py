@@ -154,6 +154,7 @@ class ArmState(_Message, frozen=True, kw_only=True):
     object_position: Vec3 | None = None  # m, held/touched object (simulation only)
     partner_position: Vec3 | None = None  # m, the simulated partner's finger (§3.7 only)
     partner_velocity: Vec3 | None = None  # m/s, the partner's commanded (target) velocity
+    sliding_speed: float | None = None  # m/s, the skin's true speed over the object (sim only)
 
 
 class VelocityCommand(_Message, frozen=True, kw_only=True):

@@ -24,7 +24,7 @@ from slipguard.constants import (
     TIP_RADIUS_M,
 )
 from slipguard.messages import ArmState, CollectionPlan, ContactState, RigPhysics, VelocityCommand
-from slipguard.tactile.labels import ONSET_MIN_FRAMES, frame_sliding_speed
+from slipguard.tactile.labels import ONSET_MIN_FRAMES
 
 DROP_M = 0.02  # the object counts as dropped once it has fallen this far from its pinned spot
 APPROACH_GAP_M = 0.004  # collection: the tip starts this far above the surface (a short descent)
@@ -110,11 +110,10 @@ class ScenarioCore:
 
     def _recorded(self, state: tuple[ArmState, ContactState]) -> tuple[ArmState, ContactState]:
         """Follow the sliding onset frame by frame (labels.slip_onset's rule, kept online)."""
-        k, contact = self._frames, state[1]
+        k, arm = self._frames, state[0]
         self._frames += 1
         if self._onset is None and k >= self.hold_frame:
-            speed = frame_sliding_speed(contact.normal_force, contact.slip_velocity)
-            if speed > SLIP_SPEED_THRESH_M_S:
+            if arm.sliding_speed > SLIP_SPEED_THRESH_M_S:
                 self._run_start = k if self._run_start is None else self._run_start
                 if k - self._run_start + 1 >= ONSET_MIN_FRAMES:
                     self._onset = self._run_start

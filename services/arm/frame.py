@@ -93,8 +93,10 @@ def arm_state(
     tip_orientation: Sequence[float],
     tip_velocity: Sequence[float],
     object_position: Sequence[float] | None,
+    sliding_speed: float | None = None,
 ) -> ArmState:
-    """The ArmState message at the end of frame `seq` (world frame)."""
+    """The ArmState message at the end of frame `seq` (world frame); `sliding_speed` is the
+    simulation's truth (labels.frame_sliding_speed), for the campaigns' traces."""
     return ArmState(
         seq=seq,
         stamp_ns=seq * NS_PER_FRAME,
@@ -103,4 +105,5 @@ def arm_state(
         tip_orientation=[float(v) for v in tip_orientation],
         tip_velocity=[float(v) for v in tip_velocity],
         object_position=None if object_position is None else [float(v) for v in object_position],
+        sliding_speed=sliding_speed,
     )

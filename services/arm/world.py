@@ -32,6 +32,7 @@ from slipguard.errors import UserError
 from slipguard.geometry import quat_from_rotvec, quat_multiply
 from slipguard.messages import ArmState, ContactState, RigPhysics
 from slipguard.skin_mechanics import DEFAULT_TIP_LAW, TIP_LAWS
+from slipguard.tactile.labels import frame_sliding_speed
 
 GRAVITY = 9.81
 SOLVER_ITERATIONS = 30
@@ -436,8 +437,10 @@ class World:
                     self._tip_rotation, joints[1])  # fmt: skip
         self._q_target = q1
         obj = self.object_pose()[0]
-        arm = arm_state(seq, joints[0], tip.position, self._tip_quat, tip.velocity, obj)
-        return arm, rec.contact_state(seq, self._materials)
+        contact = rec.contact_state(seq, self._materials)
+        sliding = frame_sliding_speed(contact.normal_force, contact.slip_velocity)
+        arm = arm_state(seq, joints[0], tip.position, self._tip_quat, tip.velocity, obj, sliding)
+        return arm, contact
 
     def run_physics(self, n_steps: int, gravity: bool = True) -> None:
         """Step the physics `n_steps` times holding the joint targets (setup, not a frame)."""

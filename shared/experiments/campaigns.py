@@ -11,6 +11,7 @@ resumes where it was.
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -225,7 +226,7 @@ def ensure_models(c: PlaneCampaign | PartnerCampaign, dataset: Path, registry: P
 def trace_arrays(trace: Trace, model: str) -> dict[str, np.ndarray]:
     """Per-frame arrays of a trial (experiment_stats' record format): tared Pdc, tip, contact
     normal in the world (Wettels, NaN where unknown), command, mode, the followed model's
-    probability and class, object position."""
+    probability and class, object position, the skin's true sliding speed (NaN unknown)."""
     from slipguard.geometry import quat_to_matrix
     from slipguard.tactile.normal import contact_normal
 
@@ -256,8 +257,13 @@ def trace_arrays(trace: Trace, model: str) -> dict[str, np.ndarray]:
         "probability": prob,
         "slip": slip,
         "object": np.array([arm[k].object_position or [np.nan] * 3 for k in range(n)]),
+        "sliding": np.array([_known(arm[k].sliding_speed) for k in range(n)]),
         **partner_arrays([arm[k] for k in range(n)]),
     }
+
+
+def _known(value: float | None) -> float:
+    return math.nan if value is None else value
 
 
 def partner_arrays(states: list) -> dict[str, np.ndarray]:

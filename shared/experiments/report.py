@@ -138,6 +138,8 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
             "held": not r["dropped"], "response": timing.response, "lead": timing.lead,
             "slid": r.get("slide_onset", -1) >= 0,
             "bursts": st.slip_bursts(said),
+            "burst_slid": st.bursts_sliding(said, trace["sliding"][first:])
+            if "sliding" in trace else [math.nan] * len(st.slip_bursts(said)),
             "full_length": len(stabilizing) >= full,
             "toward": None if exit_v is None else float(np.dot(exit_v, WALL_EXIT)) < 0,
             "pinned": r.get("pinned_force"),
@@ -213,6 +215,7 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
                     "of at most ~2 frames (Fig. 8)",
                     f"burst length median {np.median(spectral):g}, 90th percentile {p90:g} "
                     f"frames ({len(spectral)} bursts)", verdict(p90 <= 3)))  # fmt: skip
+        out.append(burst_sliding_check(cells))
     toward = [c for c in cells if c["toward"]]
     if toward:
         out.append(("(what a sample toward the plane does) an exit whose normal component "
@@ -221,6 +224,33 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
                     f", slip said in {sum(c['response'] is not None for c in toward)}",
                     "measured"))  # fmt: skip
     return out
+
+
+LONG_BURST_FRAMES = 5  # a spectral burst this long is no Fig. 8 flicker
+
+
+def burst_sliding_check(cells: list[dict]) -> tuple[str, str, str]:
+    """What the skin did while the spectral classifier said slip: the share of burst frames
+    in which it truly slid, in long and in short bursts (a measurement that explains the
+    burst check; the simulation's truth, absent from stores recorded before it was traced)."""
+    pairs = [(n, f) for c in cells if c["feature"] == "spectral"
+             for n, f in zip(c["bursts"], c.get("burst_slid", []), strict=True)]  # fmt: skip
+    known = [(n, f) for n, f in pairs if math.isfinite(f)]
+    name = (
+        f"(why the bursts are long) the skin truly slides in the spectral classifier's "
+        f"bursts of >= {LONG_BURST_FRAMES} frames, not in its short ones"
+    )
+    if not known:
+        return name, "the store's traces carry no sliding speed", "n/a"
+    text = []
+    for label, keep in (("long", lambda n: n >= LONG_BURST_FRAMES),
+                        ("short", lambda n: n < LONG_BURST_FRAMES)):  # fmt: skip
+        group = [(n, f) for n, f in known if keep(n)]
+        frames = sum(n for n, _ in group)
+        slid = sum(n * f for n, f in group)
+        share = f"{100 * slid / frames:.0f}%" if frames else "-"
+        text.append(f"{label}: {share} of {frames} frames in {len(group)} bursts")
+    return name, "; ".join(text), "measured"
 
 
 def alarm_check(cells: list[dict]) -> tuple[str, str, str]:

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from slipguard.constants import FRAME_DT, HORIZONS_FRAMES, OBJECTS
+from slipguard.constants import FRAME_DT, HORIZONS_FRAMES, OBJECTS, SLIP_SPEED_THRESH_M_S
 from slipguard.errors import UserError
 from slipguard.tactile.labels import runs
 
@@ -334,6 +334,18 @@ def slip_bursts(slip: np.ndarray) -> list[int]:
     """Lengths (frames) of the runs of slip said, the first detection's run first."""
     starts, ends = runs(slip)
     return (ends - starts).tolist()
+
+
+def bursts_sliding(slip: np.ndarray, sliding: np.ndarray) -> list[float]:
+    """Per run of slip said (slip_bursts' order): the share of its frames in which the skin
+    truly slid over the object (sliding speed > SLIP_SPEED_THRESH_M_S, the label's rule);
+    NaN for a run with no known speed (a real rig, or a trace recorded before the speed was)."""
+    slip, sliding = np.asarray(slip, bool), np.asarray(sliding, float)
+    if slip.shape != sliding.shape:
+        raise TraceError(f"slip {slip.shape} and sliding {sliding.shape} must be one per frame")
+    slid = np.where(np.isfinite(sliding), sliding > SLIP_SPEED_THRESH_M_S, np.nan)
+    starts, ends = runs(slip)
+    return [float(np.mean(slid[a:b])) for a, b in zip(starts, ends, strict=True)]
 
 
 def first_engaged(trace: Mapping[str, Any]) -> int | None:

@@ -8,20 +8,24 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from slipguard.arm.core import PlaneArmCore, PlaneScenario, ScenarioCore
+from slipguard.arm.frame import arm_state
 from slipguard.arm.safety import SafetyLimits
 from slipguard.constants import LABEL_SLIP, LABEL_STATIC, SLIP_SPEED_THRESH_M_S
-from slipguard.messages import ContactState, RigPhysics, VelocityCommand
+from slipguard.messages import ArmState, RigPhysics, VelocityCommand
 from slipguard.tactile.labels import frame_sliding_speed, slip_onset
 
 
 def _run(core: PlaneArmCore, velocity: list[float], frames: int, after: int) -> np.ndarray:
-    """Step the core; each frame's true sliding speed (m/s)."""
-    contacts = [core.start()[1]]
+    """Step the core; each frame's true sliding speed (m/s), as its ArmState reports it (the
+    campaigns' traces) and as its contact's substeps give it."""
+    states = [core.start()]
     for seq in range(frames):
         v = velocity if seq >= after else [0.0, 0.0, 0.0]
         cmd = VelocityCommand(seq=seq, stamp_ns=seq, linear=v, mode="test")
-        contacts.append(core.on_command(cmd)[1])
-    return np.array([frame_sliding_speed(c.normal_force, c.slip_velocity) for c in contacts])
+        states.append(core.on_command(cmd))
+    speeds = np.array([frame_sliding_speed(c.normal_force, c.slip_velocity) for _, c in states])
+    np.testing.assert_array_equal([a.sliding_speed for a, _ in states], speeds)
+    return speeds
 
 
 def test_a_held_still_pin_never_slides_and_a_drag_along_the_wall_slides_soon():
@@ -52,18 +56,15 @@ class _Recorder(ScenarioCore):
         self.hold_frame = hold_frame
 
 
-def _contact(speed: float) -> ContactState:
-    z = [[0.0, 0.0, 0.0]] * 22
-    return ContactState(seq=0, stamp_ns=0, normal_force=[1.0] * 22, tangential_force=z, point=z,
-                        normal=z, slip_velocity=[[speed, 0.0, 0.0]] * 22,
-                        motor_speed=[0.0] * 22)  # fmt: skip
+def _state(speed: float) -> ArmState:
+    return arm_state(0, [0.0] * 7, [0.0] * 3, [0.0, 0.0, 0.0, 1.0], [0.0] * 3, None, speed)
 
 
 @given(st.lists(st.sampled_from([0.0, 1e-3, 0.02]), max_size=60), st.integers(0, 20))
 def test_the_online_slide_onset_is_the_labels_onset_since_the_hold(speeds, hold_frame):
     core = _Recorder(hold_frame)
     for v in speeds:
-        core._recorded((None, _contact(v)))
+        core._recorded((_state(v), None))
     after = np.asarray(speeds[hold_frame:])
     onset = slip_onset(np.where(after > SLIP_SPEED_THRESH_M_S, LABEL_SLIP, LABEL_STATIC))
     assert core.slide_onset == (None if onset is None else onset + hold_frame)
