@@ -94,6 +94,7 @@ class Stat:
     needs_raw: bool = False  # raw levels: undefined for tared recordings
     sign_sensitive: bool = False  # changes under rectification: undefined for rectified ones
     grows_with_length: bool = False  # a drift or range: compared only on trials of like length
+    per_sensor: bool = False  # a sensor's own offset: compared only against enough sensors
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
@@ -162,27 +163,27 @@ _IDENT = np.asarray
 # fmt: off
 STATS: tuple[Stat, ...] = (
     Stat("pdc_rest_level", "rest", "counts", "median raw Pdc",
-         _median_of(_IDENT, _PDC, False), needs_raw=True),
+         _median_of(_IDENT, _PDC, False), needs_raw=True, per_sensor=True),
     Stat("pdc_rest_std", "rest", "counts", "std of Pdc (sensor noise)",
          lambda f: np.std(f.raw[:, _PDC])),
     Stat("electrode_rest_level", "rest", "counts", "median over electrodes of each one's median",
-         lambda f: np.median(np.median(f.raw[:, _E], axis=0)), needs_raw=True),
+         lambda f: np.median(np.median(f.raw[:, _E], axis=0)), needs_raw=True, per_sensor=True),
     Stat("electrode_rest_min", "rest", "counts", "lowest electrode median",
-         lambda f: np.min(np.median(f.raw[:, _E], axis=0)), needs_raw=True),
+         lambda f: np.min(np.median(f.raw[:, _E], axis=0)), needs_raw=True, per_sensor=True),
     Stat("electrode_rest_max", "rest", "counts", "highest electrode median",
-         lambda f: np.max(np.median(f.raw[:, _E], axis=0)), needs_raw=True),
+         lambda f: np.max(np.median(f.raw[:, _E], axis=0)), needs_raw=True, per_sensor=True),
     Stat("electrode_rest_std", "rest", "counts", "median over electrodes of each one's std",
          lambda f: np.median(np.std(f.raw[:, _E], axis=0))),
     Stat("pac_rest_level", "rest", "counts", "median raw Pac sample",
-         _median_of(_IDENT, _PAC, False), needs_raw=True),
+         _median_of(_IDENT, _PAC, False), needs_raw=True, per_sensor=True),
     Stat("pac_rest_frame_std", "rest", "counts", _FRAME_STD,
          _median_of(_each(np.std, 1), _PAC, False), sign_sensitive=True),
     Stat("pac_rest_rms", "rest", "counts", _FRAME_RMS, _median_of(_rms, _PAC, True)),
     Stat("tdc_rest_level", "rest", "counts", "median raw Tdc",
-         _median_of(_IDENT, _TDC, False), needs_raw=True),
+         _median_of(_IDENT, _TDC, False), needs_raw=True, per_sensor=True),
     Stat("tdc_rest_std", "rest", "counts", "std of Tdc", lambda f: np.std(f.raw[:, _TDC])),
     Stat("tac_rest_level", "rest", "counts", "median raw Tac",
-         _median_of(_IDENT, _TAC, False), needs_raw=True),
+         _median_of(_IDENT, _TAC, False), needs_raw=True, per_sensor=True),
     Stat("tac_rest_std", "rest", "counts", "std of Tac", lambda f: np.std(f.raw[:, _TAC])),
     Stat("pdc_contact_median", "contact", "counts", "median tared Pdc",
          _median_of(_IDENT, _PDC, True)),
@@ -460,7 +461,7 @@ def why_not_comparable(stat: Stat, sim: dict, real: dict, trials: Sequence[Trial
     if not sim["n_trials"]:
         return f"no simulated trial has {MIN_FRAMES} {stat.frames} frames"
     if real["n_trials"]:
-        return _unlike_lengths(stat, sim, real)
+        return _few_sensors(stat, trials) or _unlike_lengths(stat, sim, real)
     tared, rectified = _all_meta(trials, "tared"), _all_meta(trials, "rectified")
     labelled = any(np.any(t.label == LABEL_SLIP) for t in trials)
     reasons = (
@@ -486,6 +487,26 @@ def why_not_comparable(stat: Stat, sim: dict, real: dict, trials: Sequence[Trial
     )
     return next((why for applies, why in reasons if applies),
                 f"no trial has {MIN_FRAMES} {stat.frames} frames")  # fmt: skip
+
+
+MIN_SENSORS = 5  # a source's rest levels span the sensors' population only with this many
+
+
+def sensors(trials: Sequence[Trial]) -> int:
+    """How many sensors a source's trials come from (one per finger name: the Penn gripper's
+    two BioTacs are finger_0 and finger_1 in every file)."""
+    return len({t.meta.get("finger") for t in trials})
+
+
+def _few_sensors(stat: Stat, trials: Sequence[Trial]) -> str | None:
+    """Why a sensor's own rest offset is not compared with too few real sensors (or None)."""
+    if not stat.per_sensor or (k := sensors(trials)) >= MIN_SENSORS:
+        return None
+    return (
+        f"a sensor's own offset (taring removes it): the one simulated sensor, drawn around "
+        f"the Penn sensors' levels (sensor/params.py), against {k} real sensor(s), too few "
+        f"for a range of sensors ({MIN_SENSORS})"
+    )
 
 
 LENGTH_RATIO_MAX = 2.0  # trials this much longer or shorter do not compare drifts and ranges

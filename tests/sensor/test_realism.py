@@ -180,21 +180,31 @@ def _table_rows(table: str) -> dict[str, list[str]]:
     return {cells[0].strip(): [c.strip() for c in cells] for cells in rows}
 
 
+def _sensors(*trials: dataset.Trial) -> list[dataset.Trial]:
+    """The trials as recorded by one sensor each (a finger name apiece)."""
+    for i, t in enumerate(trials):
+        t.meta["finger"] = f"finger_{i}"
+    return list(trials)
+
+
 def test_table_has_every_statistic_and_verdicts() -> None:
     sim = rz.channel_stats([synthetic_trial()])
     low, high = synthetic_trial(), synthetic_trial()
     low.pdc[:] -= 5
     high.pdc[:] += 5
-    trials = [low, high]
+    trials = _sensors(low, high, *(synthetic_trial() for _ in range(rz.MIN_SENSORS - 2)))
     table, verdicts = rz.source_table(sim, rz.channel_stats(trials), trials)
     rows = _table_rows(table)
     assert list(rows) == [s.name for s in rz.STATS] == list(verdicts)
     assert all(len(cells) == 7 for cells in rows.values())
     assert rows["pdc_rest_level"][5] == "within"  # 801 within 796..806
     assert rows["pac_slide_rms"][5] == "within" and rows["pdc_rest_level"][6] == "–"
-    shifted = rz.channel_stats([high])
-    assert rz.source_table(sim, shifted, [high])[1]["pdc_rest_level"] == "low"
-    assert rz.source_table(shifted, sim, [high])[1]["pdc_rest_level"] == "high"
+    highs = _sensors(*(synthetic_trial() for _ in range(rz.MIN_SENSORS)))
+    for t in highs:
+        t.pdc[:] += 5
+    shifted = rz.channel_stats(highs)
+    assert rz.source_table(sim, shifted, highs)[1]["pdc_rest_level"] == "low"
+    assert rz.source_table(shifted, sim, highs)[1]["pdc_rest_level"] == "high"
     assert "n/a: no trial has" in rz.source_table(sim, rz.channel_stats([]), [])[1]["pdc_rest_std"]
     line = rz.summary_line("synthetic", verdicts)
     assert f"{len(verdicts)} of {len(verdicts)} comparable" in line and "(0 of" in line
@@ -219,6 +229,27 @@ def test_not_comparable_reasons_are_argued() -> None:
         and "no slip labels" in v_penn["pdc_slide_median"]
     )
     assert all(v.startswith(("within", "low", "high", "n/a: ")) for v in v_penn.values())
+
+
+def test_a_sensor_s_rest_offsets_are_compared_only_against_enough_real_sensors() -> None:
+    """Two real sensors (the Penn gripper's) give a range of two offsets, not of sensors: the
+    rest levels are not compared there, while the rest noise and every tared statistic are."""
+    sim = rz.channel_stats([synthetic_trial()])
+    two = _sensors(synthetic_trial(), synthetic_trial())
+    for t in two:
+        t.pdc[:] += 5  # both real sensors sit above the simulated one
+    verdicts = rz.source_table(sim, rz.channel_stats(two), two)[1]
+    levels = [s.name for s in rz.STATS if s.per_sensor]
+    assert levels == [s.name for s in rz.STATS if s.frames == "rest" and s.needs_raw]
+    for name in levels:
+        assert (
+            verdicts[name].startswith("n/a: a sensor's own offset") and "2 real" in verdicts[name]
+        )
+    assert verdicts["pdc_rest_std"] == "within" and verdicts["pac_hold_rms"] == "within"
+    many = _sensors(*(synthetic_trial() for _ in range(rz.MIN_SENSORS)))
+    for t in many:
+        t.pdc[:] += 5
+    assert rz.source_table(sim, rz.channel_stats(many), many)[1]["pdc_rest_level"] == "low"
 
 
 def test_change_since_baseline() -> None:
