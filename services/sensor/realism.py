@@ -6,7 +6,10 @@ Every statistic is computed per trial on one class of frames and then summarised
 - ``rest``: the leading run of no-contact frames (label -1), at most `REST_WINDOW` frames (the
   same window the Penn importer takes its baseline from). Tared recordings (``meta["tared"]``,
   the BioTac-slide set) start in contact and have no rest of their own: no rest statistics.
-- ``contact``: every contact frame (label != -1), slipping or not.
+- ``contact``: every contact frame (label != -1), slipping or not. For the Penn recordings,
+  the squeeze that holds and slides (its press, hold and slide: `penn_phases`), the one
+  contact a simulated collection trial has: their tap and second squeeze (tared Pdc ~240-385
+  counts whatever the squeeze's target) have no counterpart in §3.2's procedure.
 - Drifts and ranges (``grows_with_length``) are compared only between trials whose frames of
   the class last alike (within `LENGTH_RATIO_MAX`); a rate statistic compares otherwise.
 - Electrode changes are also given per tared Pdc count; each source is compared with the
@@ -283,6 +286,7 @@ def frame_classes(trial: Trial) -> dict[str, np.ndarray]:
         for name in ("hold", "slide"):
             classes[name] = np.zeros(len(label), dtype=bool)
             classes[name][phases[name]] = True
+        classes["contact"] = classes["hold"] | classes["slide"]  # the squeeze, adjacent phases
     classes["press"], classes["hold"] = settle(classes["hold"], trial.tared()[:, _PDC])
     return classes
 

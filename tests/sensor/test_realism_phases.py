@@ -74,3 +74,16 @@ def test_runs_and_electrode_change() -> None:
     x[10:, :19] = 19.0  # every electrode steps by 19 counts at frame 10
     rate = rz.electrode_change(x, window=5)
     assert (rate[:10] == 0).all() and (rate[10:15] == 19).all() and (rate[15:] == 0).all()
+
+
+def test_the_penn_contact_class_is_the_squeeze_the_simulated_trial_has(penn) -> None:
+    """The tap and the second squeeze press harder than the squeeze's target (tared Pdc
+    ~240-385 counts): the contact class keeps the squeeze's press, hold and slide only."""
+    for trial in penn[::7]:
+        phases, classes = rz.penn_phases(trial), rz.frame_classes(trial)
+        squeeze = np.zeros(trial.n_frames, bool)
+        squeeze[phases["hold"].start : phases["slide"].stop] = True
+        np.testing.assert_array_equal(classes["contact"], squeeze)
+        pdc = trial.tared()[:, -3]
+        others = [pdc[phases[p]].max() for p in ("tap", "second_squeeze") if p in phases]
+        assert others and max(others) > np.percentile(pdc[squeeze], 95)
