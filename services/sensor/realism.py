@@ -152,9 +152,15 @@ def _ramp_gain(f: Frames) -> float:
     return float(rate @ pac) / power if power > 0 else math.nan
 
 
+# The fluid cools fastest as the contact begins and ever slower as the touched surface warms
+# (thermal.py), so a cooling rate depends on how long it is measured: both sources over the
+# same first second of contact (a simulated collection contact lasts ~1.4 s, a Penn squeeze ~16)
+COOLING_WINDOW_S = 1.0
+COOLING_FRAMES = round(COOLING_WINDOW_S * FRAME_HZ)
+
+
 def _slope_per_s(x: np.ndarray) -> float:
-    """Least-squares slope of a series sampled at FRAME_HZ, per second: a drift rate that does
-    not grow with the length of the contact."""
+    """Least-squares slope of a series sampled at FRAME_HZ, per second."""
     t = np.arange(len(x)) / FRAME_HZ
     return float(np.polyfit(t, x, 1)[0]) if len(x) > 1 else math.nan
 
@@ -235,8 +241,9 @@ STATS: tuple[Stat, ...] = (
     Stat("tdc_contact_abs", "contact", "counts", "median |tared Tdc|",
          _median_of(np.abs, _TDC, True), grows_with_length=True),
     Stat("tdc_contact_rate", "contact", "counts/s",
-         "least-squares slope of tared Tdc over the contact frames (the fluid cooling)",
-         lambda f: _slope_per_s(f.tared[:, _TDC]), sign_sensitive=True),
+         f"least-squares slope of tared Tdc over the contact's first {COOLING_WINDOW_S:g} s "
+         "(the fluid's first cooling)",
+         lambda f: _slope_per_s(f.tared[:COOLING_FRAMES, _TDC]), sign_sensitive=True),
     Stat("tac_contact_abs", "contact", "counts", "median |tared Tac|",
          _median_of(np.abs, _TAC, True)),
     Stat("tip_speed_slide", "slide", "m/s", "median fingertip speed (|dp| per frame / dt)",

@@ -128,6 +128,19 @@ def test_stats_of_the_synthetic_trial() -> None:
         assert stats[name] == pytest.approx(value, rel=1e-9, abs=1e-9), name
 
 
+def test_the_cooling_rate_is_the_contact_s_first_second() -> None:
+    """Tdc falls 3 counts/s for the contact's first second, then stays: the rate is -3, not
+    the shallower slope a whole-contact fit would give (the real squeezes last ~16 s)."""
+    trial = synthetic_trial(hold=300)
+    contact = np.flatnonzero(rz.frame_classes(trial)["contact"])
+    first, later = contact[: rz.COOLING_FRAMES], contact[rz.COOLING_FRAMES :]
+    trial.tdc = trial.tdc.astype(float)
+    trial.tdc[first] -= 3.0 * np.arange(len(first)) / 100.0
+    trial.tdc[later] = trial.tdc[first[-1]]
+    assert len(later) > len(first)
+    assert rz.trial_stats(trial)["tdc_contact_rate"] == pytest.approx(-3.0)
+
+
 def test_frame_classes() -> None:
     masks = rz.frame_classes(synthetic_trial())
     assert masks["rest"].sum() == 100 and masks["rest"][:100].all()  # 1 s, as the baseline
