@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slipguard.constants import FRAME_HZ, TRIAL_MAX_S
+from slipguard.constants import FRAME_HZ, SLIP_SPEED_THRESH_M_S, TRIAL_MAX_S
 from slipguard.errors import UserError
 from slipguard.experiments.offline_lead import plane_offline_section
 from slipguard.experiments.store import ResultStore
@@ -139,7 +139,7 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
             "slid": r.get("slide_onset", -1) >= 0,
             "bursts": st.slip_bursts(said),
             "burst_slid": st.bursts_sliding(said, trace["sliding"][first:])
-            if "sliding" in trace else [math.nan] * len(st.slip_bursts(said)),
+            if "sliding" in trace else [(math.nan, math.nan)] * len(st.slip_bursts(said)),
             "full_length": len(stabilizing) >= full,
             "toward": None if exit_v is None else float(np.dot(exit_v, WALL_EXIT)) < 0,
             "pinned": r.get("pinned_force"),
@@ -230,26 +230,33 @@ LONG_BURST_FRAMES = 5  # a spectral burst this long is no Fig. 8 flicker
 
 
 def burst_sliding_check(cells: list[dict]) -> tuple[str, str, str]:
-    """What the skin did while the spectral classifier said slip: the share of burst frames
-    in which it truly slid, in long and in short bursts (a measurement that explains the
-    burst check; the simulation's truth, absent from stores recorded before it was traced)."""
-    pairs = [(n, f) for c in cells if c["feature"] == "spectral"
-             for n, f in zip(c["bursts"], c.get("burst_slid", []), strict=True)]  # fmt: skip
-    known = [(n, f) for n, f in pairs if math.isfinite(f)]
+    """What the skin did while the spectral classifier said slip, in long and in short bursts:
+    the median over bursts of each burst's median true sliding speed, and the share of burst
+    frames sliding by the label's rule (a measurement that explains the burst check; the
+    simulation's truth, absent from stores recorded before it was traced)."""
+    pairs = [(n, speed, share) for c in cells if c["feature"] == "spectral"
+             for n, (speed, share) in zip(c["bursts"], c.get("burst_slid", []), strict=True)
+             if math.isfinite(speed)]  # fmt: skip
     name = (
-        f"(why the bursts are long) the skin truly slides in the spectral classifier's "
-        f"bursts of >= {LONG_BURST_FRAMES} frames, not in its short ones"
+        f"(why the bursts are long) what the skin does over the object in the spectral "
+        f"classifier's bursts of >= {LONG_BURST_FRAMES} frames and in its short ones"
     )
-    if not known:
+    if not pairs:
         return name, "the store's traces carry no sliding speed", "n/a"
     text = []
     for label, keep in (("long", lambda n: n >= LONG_BURST_FRAMES),
                         ("short", lambda n: n < LONG_BURST_FRAMES)):  # fmt: skip
-        group = [(n, f) for n, f in known if keep(n)]
-        frames = sum(n for n, _ in group)
-        slid = sum(n * f for n, f in group)
-        share = f"{100 * slid / frames:.0f}%" if frames else "-"
-        text.append(f"{label}: {share} of {frames} frames in {len(group)} bursts")
+        group = [(n, v, f) for n, v, f in pairs if keep(n)]
+        frames = sum(n for n, _, _ in group)
+        if not frames:
+            text.append(f"{label}: none")
+            continue
+        speed = 1e3 * float(np.median([v for _, v, _ in group]))
+        slid = sum(n * f for n, _, f in group) / frames
+        text.append(
+            f"{label} ({len(group)} bursts): {speed:.2g} mm/s, {100 * slid:.0f}% of "
+            f"{frames} frames above the label's {1e3 * SLIP_SPEED_THRESH_M_S:g} mm/s"
+        )
     return name, "; ".join(text), "measured"
 
 

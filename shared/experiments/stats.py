@@ -336,16 +336,18 @@ def slip_bursts(slip: np.ndarray) -> list[int]:
     return (ends - starts).tolist()
 
 
-def bursts_sliding(slip: np.ndarray, sliding: np.ndarray) -> list[float]:
-    """Per run of slip said (slip_bursts' order): the share of its frames in which the skin
-    truly slid over the object (sliding speed > SLIP_SPEED_THRESH_M_S, the label's rule);
-    NaN for a run with no known speed (a real rig, or a trace recorded before the speed was)."""
+def bursts_sliding(slip: np.ndarray, sliding: np.ndarray) -> list[tuple[float, float]]:
+    """Per run of slip said (slip_bursts' order): the skin's median true sliding speed over
+    the object (m/s) and the share of the run's frames above SLIP_SPEED_THRESH_M_S (sliding
+    by the label's rule); NaN for a run with no known speed (a real rig, or a trace recorded
+    before the speed was)."""
     slip, sliding = np.asarray(slip, bool), np.asarray(sliding, float)
     if slip.shape != sliding.shape:
         raise TraceError(f"slip {slip.shape} and sliding {sliding.shape} must be one per frame")
     slid = np.where(np.isfinite(sliding), sliding > SLIP_SPEED_THRESH_M_S, np.nan)
     starts, ends = runs(slip)
-    return [float(np.mean(slid[a:b])) for a, b in zip(starts, ends, strict=True)]
+    return [(float(np.median(sliding[a:b])), float(np.mean(slid[a:b])))
+            for a, b in zip(starts, ends, strict=True)]  # fmt: skip
 
 
 def first_engaged(trace: Mapping[str, Any]) -> int | None:

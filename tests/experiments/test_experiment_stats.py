@@ -611,12 +611,13 @@ def test_closed_loop_reads_the_pinned_alarm_from_the_traces_and_the_delays_leave
     assert exit_delays(cells) == {("delta", 0): [3]}
 
 
-def test_bursts_sliding_is_the_share_of_each_burst_s_frames_where_the_skin_slid():
+def test_bursts_sliding_is_each_burst_s_median_speed_and_share_above_the_label():
     thresh = es.SLIP_SPEED_THRESH_M_S
     slip = np.array([0, 1, 1, 0, 1, 1, 1, 1, 0, 1], bool)
-    speed = np.array([9, 2, 0, 9, 2, 2, 0, 2, 9, np.nan]) * thresh  # 9: sliding, said nothing
-    assert es.bursts_sliding(slip, speed)[:2] == [0.5, 0.75]
-    assert math.isnan(es.bursts_sliding(slip, speed)[2])  # no speed known: a real rig
+    speed = np.array([9, 2, 0, 9, 2, 2, 0, 0.5, 9, np.nan]) * thresh  # 9: sliding, said nothing
+    got = es.bursts_sliding(slip, speed)
+    assert got[:2] == [(1.0 * thresh, 0.5), (1.25 * thresh, 0.5)]
+    assert all(math.isnan(v) for v in got[2])  # no speed known: a real rig
     assert es.bursts_sliding(np.zeros(3, bool), np.zeros(3)) == []
     with pytest.raises(es.TraceError, match="one per frame"):
         es.bursts_sliding(slip, speed[:-1])
@@ -625,14 +626,18 @@ def test_bursts_sliding_is_the_share_of_each_burst_s_frames_where_the_skin_slid(
 def test_the_burst_sliding_check_splits_long_and_short_bursts():
     from slipguard.experiments.report import burst_sliding_check
 
-    cells = [{"feature": "spectral", "bursts": [6, 2, 1], "burst_slid": [0.5, 0.0, 1.0]},
-             {"feature": "spectral", "bursts": [5], "burst_slid": [1.0]},
-             {"feature": "delta", "bursts": [9], "burst_slid": [0.0]}]  # fmt: skip
+    mm = 1e-3
+    cells = [{"feature": "spectral", "bursts": [6, 2, 1],
+              "burst_slid": [(3 * mm, 0.5), (0.0, 0.0), (1 * mm, 1.0)]},
+             {"feature": "spectral", "bursts": [5], "burst_slid": [(5 * mm, 1.0)]},
+             {"feature": "delta", "bursts": [9], "burst_slid": [(9 * mm, 0.0)]}]  # fmt: skip
     name, measured, verdict = burst_sliding_check(cells)
-    assert measured == ("long: 73% of 11 frames in 2 bursts; "  # (3 + 5) / 11
-                        "short: 33% of 3 frames in 2 bursts")  # fmt: skip
-    assert verdict == "measured"
-    old = [{"feature": "spectral", "bursts": [3], "burst_slid": [math.nan]}]
+    assert measured == (
+        "long (2 bursts): 4 mm/s, 73% of 11 frames above the label's 5 mm/s; "
+        "short (2 bursts): 0.5 mm/s, 33% of 3 frames above the label's 5 mm/s"
+    )
+    assert verdict == "measured"  # 73% = (3 + 5) / 11 frames; 4 = median of 3 and 5 mm/s
+    old = [{"feature": "spectral", "bursts": [3], "burst_slid": [(math.nan, math.nan)]}]
     assert burst_sliding_check(old)[2] == "n/a"
 
 
@@ -649,4 +654,4 @@ def test_closed_loop_reads_the_bursts_true_sliding_from_the_traces(tmp_path):
     store.add(row, {"mode": np.array(modes), "slip": slip, "pdc": np.full(7, 100.0),
                     "sliding": np.array([fast, 0, 0, fast, 0, fast, 0])})  # fmt: skip
     cell = closed_loop(store, [row])[0]
-    assert cell["bursts"] == [2, 1] and cell["burst_slid"] == [0.5, 0.0]
+    assert cell["bursts"] == [2, 1] and cell["burst_slid"] == [(fast / 2, 0.5), (0.0, 0.0)]
