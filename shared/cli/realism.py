@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from slipguard.config.files import STABILIZATION_TARGET_PDC
+
 BASELINE = Path("docs") / "report" / "realism" / "realism.json"
 
 
@@ -55,7 +57,8 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         "--train-dataset",
         type=Path,
         help="sim-to-real: the simulated dataset the models learn from (default: a collection "
-        "at the loads the served models of the demo and the campaigns learn, 20-430 counts)",
+        "at the loads the served models of the demo and the campaigns learn, "
+        f"{min(STABILIZATION_TARGET_PDC):g}-{max(STABILIZATION_TARGET_PDC):g} tared counts)",
     )
     p.add_argument("--real", type=Path, help="real recordings (default: ../shared/data/real)")
     p.add_argument("--out", type=Path, default=Path("runs/realism"), help="report directory")

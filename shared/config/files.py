@@ -74,7 +74,7 @@ DEMO_COLLECT = CollectConfig(
 SIM_TO_REAL_COLLECT = CollectConfig(
     target_pdc=list(STABILIZATION_TARGET_PDC), repetitions=2
 )  # `slipguard realism`'s sim-to-real models: every object at the loads the served models of
-# the demo and the campaigns learn (196 trials), so the check judges what the product serves
+# the demo and the campaigns learn (224 trials), so the check judges what the product serves
 REALISM_COLLECT = CollectConfig(
     objects=["ball", "box", "tape"], target_pdc=[35.0, 150.0], repetitions=2
 )  # `slipguard realism`: at the loads of the real sources (slide CSVs ~34, Penn ~150 counts)
