@@ -98,6 +98,7 @@ class Stat:
     sign_sensitive: bool = False  # changes under rectification: undefined for rectified ones
     grows_with_length: bool = False  # a drift or range: compared only on trials of like length
     per_sensor: bool = False  # a sensor's own offset: compared only against enough sensors
+    procedure: str = ""  # why the procedure, not the rig, sets it: shown, never judged
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
@@ -201,7 +202,10 @@ STATS: tuple[Stat, ...] = (
     Stat("pdc_slide_median", "slide", "counts", "median tared Pdc",
          _median_of(_IDENT, _PDC, True)),
     Stat("pdc_press_rate", "press", "counts/s", "median rate of tared Pdc",
-         lambda f: np.median(f.pdc_rate)),
+         lambda f: np.median(f.pdc_rate),
+         procedure="how fast the finger presses is the procedure's choice, not the rig's "
+                   "(§3.2 gives no speed; the Penn gripper squeezes slower): shown to read "
+                   "the ramp gain by"),
     Stat("pac_press_ramp_gain", "press", "counts/(count/s)",
          "least-squares slope through 0 of the frame mean of tared Pac on the Pdc rate "
          "(the AC coupling's ramp response)", _ramp_gain, sign_sensitive=True),
@@ -472,7 +476,7 @@ def why_not_comparable(stat: Stat, sim: dict, real: dict, trials: Sequence[Trial
     if not sim["n_trials"]:
         return f"no simulated trial has {MIN_FRAMES} {stat.frames} frames"
     if real["n_trials"]:
-        return _few_sensors(stat, trials) or _unlike_lengths(stat, sim, real)
+        return stat.procedure or _few_sensors(stat, trials) or _unlike_lengths(stat, sim, real)
     tared, rectified = _all_meta(trials, "tared"), _all_meta(trials, "rectified")
     labelled = any(np.any(t.label == LABEL_SLIP) for t in trials)
     reasons = (

@@ -220,7 +220,8 @@ def test_table_has_every_statistic_and_verdicts() -> None:
     assert rz.source_table(shifted, sim, highs)[1]["pdc_rest_level"] == "high"
     assert "n/a: no trial has" in rz.source_table(sim, rz.channel_stats([]), [])[1]["pdc_rest_std"]
     line = rz.summary_line("synthetic", verdicts)
-    assert f"{len(verdicts)} of {len(verdicts)} comparable" in line and "(0 of" in line
+    judged = len(verdicts) - sum(bool(s.procedure) for s in rz.STATS)  # the press rate
+    assert f"{judged} of {judged} comparable" in line and f"({len(verdicts) - judged} of" in line
 
 
 def test_not_comparable_reasons_are_argued() -> None:
@@ -263,6 +264,18 @@ def test_a_sensor_s_rest_offsets_are_compared_only_against_enough_real_sensors()
     for t in many:
         t.pdc[:] += 5
     assert rz.source_table(sim, rz.channel_stats(many), many)[1]["pdc_rest_level"] == "low"
+
+
+def test_a_statistic_the_procedure_sets_is_shown_and_not_judged() -> None:
+    """The press rate is how fast the finger presses: half the simulated rate is no verdict
+    on the rig, and the report says why."""
+    sim = rz.channel_stats([synthetic_trial()])
+    slow = synthetic_trial()
+    slow.pdc[REST : REST + PRESS] = 800.0 + 1.0 * np.arange(1, PRESS + 1)
+    real = rz.channel_stats([slow])
+    assert real["pdc_press_rate"]["median"] == pytest.approx(sim["pdc_press_rate"]["median"] / 2)
+    verdict = rz.source_table(sim, real, [slow])[1]["pdc_press_rate"]
+    assert verdict.startswith("n/a: how fast the finger presses is the procedure's choice")
 
 
 def test_change_since_baseline() -> None:
