@@ -14,7 +14,8 @@ Every statistic is computed per trial on one class of frames and then summarised
   the class last alike (within `LENGTH_RATIO_MAX`); a rate statistic compares otherwise.
 - Electrode changes are also given per tared Pdc count; each source is compared with the
   simulated trials of its load (`matched_sim`: the Penn squeezes hold at ~150 counts, the
-  slide CSVs at ~34; `REALISM_COLLECT` collects at 35 and 150).
+  slide CSVs at ~34; `REALISM_COLLECTS` collects at 35 and 150, each at its source's
+  sliding speed).
 - ``press`` and ``hold``: contact frames not known to slip (label 0, or -2 = contact with
   unknown slip state) in runs of at least `HOLD_MIN_RUN` frames (a contact held for 0.1 s, not
   a momentary dip of the arm's speed in the middle of a slide: the BioTac-slide set has 1-4

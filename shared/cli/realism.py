@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     """Write the report and print it."""
     import tempfile
 
-    from slipguard.config.files import REALISM_COLLECT
+    from slipguard.config.files import REALISM_COLLECTS
     from slipguard.data.dataset import load_dataset
     from slipguard.data.paths import real_data_dir
     from slipguard.experiments.collect import collect
@@ -139,10 +139,13 @@ def run(args: argparse.Namespace) -> int:
 
     baseline = _baseline(args)  # a bad baseline fails before any work
     with tempfile.TemporaryDirectory(prefix="slipguard-realism-") as tmp:
-        if args.dataset is None:  # collected for this report, removed with it
-            args.dataset = Path(tmp) / "realism-collect"
-            collect(args.dataset, config=REALISM_COLLECT)
-        sim = load_dataset(args.dataset)
+        if args.dataset is None:  # collected for this report, one per source, removed with it
+            sim = []
+            for source, config in REALISM_COLLECTS.items():
+                collect(Path(tmp) / f"realism-{source}", config=config)
+                sim += load_dataset(Path(tmp) / f"realism-{source}")
+        else:
+            sim = load_dataset(args.dataset)
         real = import_real(args.real or real_data_dir())
         sources = sorted({str(t.meta.get("source")) for t in real})
         baselines = None if baseline is None else load_baselines(baseline, sources)

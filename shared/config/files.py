@@ -18,6 +18,7 @@ from slipguard.constants import (
     P_THRESH_COUNTS,
     SETTLE_FRAMES,
     SLIP_SPEED_THRESH_M_S,
+    SURVEY_SPEED_MAX,
     TARGET_PDC,
     TRIALS_PER_PRESSURE,
 )
@@ -44,7 +45,8 @@ class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     dq_thresh: Annotated[float, Meta(ge=0)] = DQ_THRESH_M  # m per frame (tangential, paper)
     slip_speed_thresh: Annotated[float, Meta(ge=0)] = SLIP_SPEED_THRESH_M_S  # m/s (sliding)
     tilt_deg: Annotated[float, Meta(ge=0, le=45)] = 15.0  # range of the two random rotations
-    survey_speed_min: Annotated[float, Meta(ge=0, le=0.05)] = 0.01  # m/s; the max is 0.05
+    survey_speed_min: Annotated[float, Meta(ge=0, le=SURVEY_SPEED_MAX)] = 0.01  # m/s
+    survey_speed_max: Annotated[float, Meta(ge=0, le=SURVEY_SPEED_MAX)] = SURVEY_SPEED_MAX
     # The survey starts after SETTLE_FRAMES..settle_frames_max frames in the target band
     # (uniform per trial); the default, a fixed SETTLE_FRAMES, lets a model time the onset
     settle_frames_max: Annotated[int, Meta(ge=SETTLE_FRAMES)] = SETTLE_FRAMES
@@ -56,6 +58,9 @@ class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
             raise ValueError(f"unknown object(s) {unknown}; known: {sorted(known)}")
         if bad := [p for p in self.procedures if p not in ("slip", "static")]:
             raise ValueError(f"unknown procedure(s) {bad}; known: slip, static")
+        if self.survey_speed_min > self.survey_speed_max:
+            raise ValueError(f"survey_speed_min {self.survey_speed_min} exceeds "
+                             f"survey_speed_max {self.survey_speed_max}")  # fmt: skip
 
 
 # Tared Pdc targets of the stabilization campaigns' and the demo's training collections: the
@@ -75,9 +80,17 @@ SIM_TO_REAL_COLLECT = CollectConfig(
     target_pdc=list(STABILIZATION_TARGET_PDC), repetitions=2
 )  # `slipguard realism`'s sim-to-real models: every object at the loads the served models of
 # the demo and the campaigns learn (224 trials), so the check judges what the product serves
-REALISM_COLLECT = CollectConfig(
-    objects=["ball", "box", "tape"], target_pdc=[35.0, 150.0], repetitions=2
-)  # `slipguard realism`: at the loads of the real sources (slide CSVs ~34, Penn ~150 counts)
+# `slipguard realism`: one collection per real source, at its load and its sliding speed.
+# Penn: squeezes held at ~150 tared counts, then the arm slides 5 cm along the object in a 5 s
+# impedance trajectory, 1 cm/s (Penn-haptics-bolt at the recordings' commit 441c64d:
+# gripper_controller.cpp SlideArmDistance = 0.05, biotac_arm_controller.cpp slide_down over
+# 5 s). The slide CSVs: ~34 counts at a constant ~0.02-0.03 m/s (their README; 0.025 measured).
+REALISM_COLLECTS = {
+    "penn-haptics": CollectConfig(objects=["ball", "box", "tape"], target_pdc=[150.0],
+                                  repetitions=2, survey_speed_min=0.01, survey_speed_max=0.01),
+    "biotac-slide": CollectConfig(objects=["ball", "box", "tape"], target_pdc=[35.0],
+                                  repetitions=2, survey_speed_min=0.02, survey_speed_max=0.03),
+}  # fmt: skip
 
 C = TypeVar("C", bound=msgspec.Struct)
 

@@ -30,7 +30,6 @@ from slipguard.constants import (
     LABEL_SLIP,
     LABEL_STATIC,
     SETTLE_FRAMES,
-    SURVEY_SPEED_MAX,
     X_ELECTRODES,
     X_PAC,
     X_PDC,
@@ -112,7 +111,7 @@ def collection_spec(spec: CollectionTrial, seed: int, config: CollectConfig) -> 
     tseed = trial_seed(seed, spec)
     rng = np.random.default_rng(tseed)
     rolls = rng.uniform(-config.tilt_deg, config.tilt_deg, size=2)
-    speed = float(rng.uniform(config.survey_speed_min, SURVEY_SPEED_MAX))
+    speed = float(rng.uniform(config.survey_speed_min, config.survey_speed_max))
     angle = float(rng.uniform(0.0, 2 * np.pi))
     offset = rng.uniform(-0.004, 0.004, size=2)
     settle = SETTLE_FRAMES

@@ -275,3 +275,31 @@ def test_the_rigs_pdc_law_reaches_the_sensor_of_a_collection():
         held = np.abs(t.tared()[:, X_PDC] - 150.0) < 0.25 * 150.0
         hold[law] = float(np.median(t.normal_force[held]))
     assert hold["biotac-fem"] > 1.2 * hold["tanh"], hold
+
+
+def test_the_survey_speed_is_drawn_within_the_configured_range():
+    """The realism collections slide at their real source's speed (Penn 1 cm/s)."""
+    from slipguard.config.files import REALISM_COLLECTS
+    from slipguard.constants import SURVEY_SPEED_MAX
+    from slipguard.experiments.collect import collection_spec
+
+    config = CollectConfig(
+        objects=["box", "ball"],
+        target_pdc=[50.0],
+        repetitions=4,
+        procedures=["slip"],
+        survey_speed_min=0.02,
+        survey_speed_max=0.03,
+    )
+    speeds = [
+        collection_spec(s, 0, config).collection.survey_speed for s in plan_trials(config, seed=0)
+    ]
+    assert len(speeds) == 8 and all(0.02 <= v <= 0.03 for v in speeds) and np.ptp(speeds) > 0
+    penn = REALISM_COLLECTS["penn-haptics"]
+    assert {collection_spec(s, 0, penn).collection.survey_speed for s in plan_trials(penn, seed=0)
+            if s.procedure == "slip"} == {0.01}  # fmt: skip
+    wide = [collection_spec(s, 0, CollectConfig()).collection.survey_speed
+            for s in plan_trials(CollectConfig(), seed=0)[:40]]  # fmt: skip
+    assert max(wide) <= SURVEY_SPEED_MAX and max(wide) > 0.03  # the default range: 0.01-0.05
+    with pytest.raises(ValueError, match="survey_speed_min 0.04 exceeds survey_speed_max 0.02"):
+        CollectConfig(survey_speed_min=0.04, survey_speed_max=0.02)

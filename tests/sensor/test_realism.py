@@ -429,11 +429,12 @@ def test_the_press_splits_from_the_hold_where_pdc_settles() -> None:
 def test_simulated_presses_answer_a_ramp_as_the_penn_presses_do(real) -> None:
     """The Pac gain's calibration (params.PAC_RAMP_CALIBRATION): simulated presses of the
     realism collection and the Penn squeezes' presses, the same statistic on both."""
-    from slipguard.config.files import REALISM_COLLECT
+    from slipguard.config.files import REALISM_COLLECTS
     from slipguard.experiments.collect import collect_trial, plan_trials
 
-    specs = [s for s in plan_trials(REALISM_COLLECT, 0) if s.target_pdc == 150.0][:2]
-    sim = rz.channel_stats([collect_trial(s, 0, REALISM_COLLECT) for s in specs])
+    config = REALISM_COLLECTS[rz.PENN_SOURCE]
+    specs = [s for s in plan_trials(config, 0) if s.target_pdc == 150.0][:2]
+    sim = rz.channel_stats([collect_trial(s, 0, config) for s in specs])
     penn = rz.channel_stats([t for t in real if t.meta["source"] == rz.PENN_SOURCE])
     gain = "pac_press_ramp_gain"
     assert sim[gain]["n_trials"] == 2 and penn[gain]["n_trials"] >= 50
