@@ -80,13 +80,16 @@ SIM_TO_REAL_COLLECT = CollectConfig(
     target_pdc=list(STABILIZATION_TARGET_PDC), repetitions=2
 )  # `slipguard realism`'s sim-to-real models: every object at the loads the served models of
 # the demo and the campaigns learn (224 trials), so the check judges what the product serves
-# `slipguard realism`: one collection per real source, at its load and its sliding speed.
-# Penn: squeezes held at ~150 tared counts, then the arm slides 5 cm along the object in a 5 s
-# impedance trajectory, 1 cm/s (Penn-haptics-bolt at the recordings' commit 441c64d:
-# gripper_controller.cpp SlideArmDistance = 0.05, biotac_arm_controller.cpp slide_down over
-# 5 s). The slide CSVs: ~34 counts at a constant ~0.02-0.03 m/s (their README; 0.025 measured).
+# `slipguard realism`: one collection per real source, at its load, its sliding speed and on
+# objects like its own. Penn: a cork block and a metal bar (the catalogue's flat, stiff box and
+# measuring stick, and the steel watering can for a metal's effusivity), squeezes held at ~150
+# tared counts, then the arm slides 5 cm along the object in a 5 s impedance trajectory, 1 cm/s
+# (Penn-haptics-bolt at the recordings' commit 441c64d: gripper_controller.cpp
+# SlideArmDistance = 0.05, biotac_arm_controller.cpp slide_down over 5 s). The slide CSVs:
+# ~34 counts at a constant ~0.02-0.03 m/s (their README; 0.025 measured), materials unnamed.
 REALISM_COLLECTS = {
-    "penn-haptics": CollectConfig(objects=["ball", "box", "tape"], target_pdc=[150.0],
+    "penn-haptics": CollectConfig(objects=["box", "measuring_stick", "watering_can"],
+                                  target_pdc=[150.0],
                                   repetitions=2, survey_speed_min=0.01, survey_speed_max=0.01),
     "biotac-slide": CollectConfig(objects=["ball", "box", "tape"], target_pdc=[35.0],
                                   repetitions=2, survey_speed_min=0.02, survey_speed_max=0.03),
