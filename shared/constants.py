@@ -124,6 +124,13 @@ TRAIN_TRIALS, TEST_TRIALS = 7, 3  # split per (object, pressure, procedure)
 SERVO_POSITION_GAIN_PER_S = 20.0
 SERVO_TIME_CONSTANT_S = 1.0 / SERVO_POSITION_GAIN_PER_S
 
+# The simulated BioTac's parameter set (sensor.params.sensor_digest of BioTacParams' defaults).
+# A store records it with its rig (messages.RigPhysics.sensor) and refuses to resume with
+# another sensor, which would mix two sensors in one dataset or campaign. Change it with the
+# parameters (tests/sensor/test_biotac.py fails until it matches) and whenever the sensor
+# model's code changes what it outputs.
+SENSOR_MODEL = "992c8bc8e712"
+
 # --- Stabilization trials (§3.6) ----------------------------------------------------------
 EXIT_LATERAL_STD = 0.05  # m/s, mean 0
 EXIT_NORMAL_MEAN, EXIT_NORMAL_STD = 0.05, 0.05  # m/s

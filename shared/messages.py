@@ -21,6 +21,7 @@ from slipguard.constants import (
     N_ELECTRODES,
     NO_SLIP_END_S,
     PAC_PER_FRAME,
+    SENSOR_MODEL,
     SERVO_TIME_CONSTANT_S,
     SUBSTEPS,
     TRIAL_MAX_S,
@@ -219,13 +220,16 @@ class RigPhysics(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_onl
     tip_law: TipLawName = DEFAULT_TIP_LAW  # skin_mechanics.TIP_LAWS
     servo_lag_s: Annotated[float, Meta(ge=0.0, le=1.0)] = SERVO_TIME_CONSTANT_S  # 0: no lag
     pdc_law: PdcLawName = DEFAULT_PDC_LAW  # skin_mechanics.PDC_LAWS
+    sensor: Name = SENSOR_MODEL  # the simulated BioTac's parameters: a sensor runs its own only
 
 
 # The rig of every store (dataset, campaign) written before `physics` existed: the Hertz tip and
 # an arm without lag, the default until issue 12 made the FE tip and the servo lag the rig.
-LEGACY_PHYSICS = RigPhysics(tip_law="hertz", servo_lag_s=0.0, pdc_law="tanh")
+UNRECORDED_SENSOR = "unrecorded"  # the sensor of a store made before stores named it
+LEGACY_PHYSICS = RigPhysics(tip_law="hertz", servo_lag_s=0.0, pdc_law="tanh",
+                            sensor=UNRECORDED_SENSOR)  # fmt: skip
 # Keys added to `physics` since stores began to record it, with the value those stores ran.
-PHYSICS_ADDED = {"pdc_law": "tanh"}
+PHYSICS_ADDED = {"pdc_law": "tanh", "sensor": UNRECORDED_SENSOR}
 S = TypeVar("S", bound=msgspec.Struct)
 
 

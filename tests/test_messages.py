@@ -192,6 +192,7 @@ def test_stored_physics_without_a_later_key_decodes_as_the_rig_it_ran(monkeypatc
     assert decode_stored(before, PlaneCampaign).physics.pdc_law == "biotac-fem"
     monkeypatch.undo()
     assert decode_stored({}, PlaneCampaign).physics == LEGACY_PHYSICS
+    assert got.sensor == LEGACY_PHYSICS.sensor == PHYSICS_ADDED["sensor"] == "unrecorded"
     fem = {"physics": {**before["physics"], "pdc_law": "biotac-fem"}}
     assert decode_stored(fem, PlaneCampaign).physics.pdc_law == "biotac-fem"
     with pytest.raises(msgspec.ValidationError, match="pdc_law"):

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from slipguard.constants import REST_FRAMES
+from slipguard.constants import REST_FRAMES, SENSOR_MODEL
+from slipguard.errors import UserError
 from slipguard.messages import TrialSpec
 from slipguard.sensor.biotac import BioTacModel
 from slipguard.sensor.core import SimSensorCore
 from slipguard.sensor.params import BioTacParams
+
+
+class SensorModelError(UserError, ValueError):
+    """A trial for another simulated sensor than this one (constants.SENSOR_MODEL)."""
 
 
 def sensor_core(
@@ -21,6 +26,12 @@ def sensor_core(
     the models were trained on, as collect.py builds it), the noise follows the trial's seed
     (trials of one seed meet the same noise, whichever model they follow; a collection trial's
     seed is its noise seed, as collect.py draws it)."""
+    if spec.physics.sensor != SENSOR_MODEL:
+        raise SensorModelError(
+            f"the trial's rig names sensor model {spec.physics.sensor!r}, this sensor is "
+            f"{SENSOR_MODEL!r}: a store recorded with another sensor cannot go on "
+            "(use another --out)"
+        )
     noise_seed = int(np.random.default_rng([spec.seed, 1]).integers(2**31))  # paired by seed
     if spec.scenario == "collect":
         noise_seed = spec.seed

@@ -9,6 +9,9 @@ simulated statistics match those ranges.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass
 
 from slipguard.skin_mechanics import DEFAULT_PDC_LAW, PDC_LAWS
@@ -146,3 +149,13 @@ class BioTacParams:
     tac_noise_counts: float = 1.0
     ambient_walk_k: float = 2e-4  # per-frame random walk of ambient (Tdc toggles, Tac wander)
     tdc_noise_counts: float = 0.3
+
+
+def sensor_digest(params: BioTacParams | None = None) -> str:
+    """A name for a parameter set of the simulated BioTac (its Pdc map aside, which the rig
+    names itself): the first 12 hex digits of the SHA-256 of its fields as sorted JSON. The
+    defaults' digest is constants.SENSOR_MODEL, which stores record with their rig."""
+    fields = dataclasses.asdict(params or BioTacParams())
+    fields.pop("pdc_law")
+    text = json.dumps(fields, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]

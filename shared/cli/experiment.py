@@ -34,6 +34,7 @@ from slipguard.experiments.campaigns import (
 )
 from slipguard.experiments.delta import QUICK_DELTA, DeltaCampaign, delta_report, delta_trials
 from slipguard.experiments.store import ResultStore
+from slipguard.messages import RigPhysics, decode_stored
 
 
 def plane_report(store: ResultStore) -> str:
@@ -162,6 +163,23 @@ def joined(text: str) -> tuple[str, str]:
         raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
 
 
+def _check_dataset_rig(dataset: Path, physics: RigPhysics) -> None:
+    """ConfigError when --dataset was collected on another rig (tip, lag, Pdc map, sensor)
+    than the campaign runs: its models would learn one sensor and be tested on another."""
+    from slipguard.config.files import CollectConfig
+    from slipguard.data.dataset import read_manifest
+    from slipguard.experiments.report import rig_name
+
+    stored = decode_stored(read_manifest(dataset)["config"], CollectConfig).physics
+    if stored != physics:
+        fix = ("collect it again" if stored.sensor != physics.sensor
+               else "collect it again or set [physics] to match")  # fmt: skip
+        raise ConfigError(
+            f"--dataset {dataset} was collected on another rig ({rig_name(stored)}) than the "
+            f"campaign runs ({rig_name(physics)}): {fix}"
+        )
+
+
 def run_campaign(args: argparse.Namespace) -> int:
     kind, quick, make_trials, report = CAMPAIGNS[args.campaign]
     if args.quick and args.config:
@@ -179,6 +197,8 @@ def run_campaign(args: argparse.Namespace) -> int:
         if hasattr(c, "physics"):  # the campaign's rig collects its training data too
             config = msgspec.structs.replace(config, physics=c.physics)
         collect(dataset, seed=c.seed, config=config)
+    elif hasattr(c, "physics"):
+        _check_dataset_rig(dataset, c.physics)
     start = time.perf_counter()
     trained = ensure_models(c, dataset, out / "models")
     if trained:

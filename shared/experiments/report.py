@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slipguard.constants import FRAME_HZ, SLIP_SPEED_THRESH_M_S, TRIAL_MAX_S
+from slipguard.constants import FRAME_HZ, SENSOR_MODEL, SLIP_SPEED_THRESH_M_S, TRIAL_MAX_S
 from slipguard.errors import UserError
 from slipguard.experiments.offline_lead import plane_offline_section
 from slipguard.experiments.store import ResultStore
@@ -537,9 +537,11 @@ def pdc_ceiling(physics: RigPhysics) -> float | None:
 
 
 def rig_name(physics: RigPhysics) -> str:
-    """A rig in words: its tip law, servo lag and Pdc map."""
+    """A rig in words: its tip law, servo lag and Pdc map, and its sensor model when it is not
+    this checkout's (constants.SENSOR_MODEL)."""
     lag = f"{1e3 * physics.servo_lag_s:g} ms servo lag" if physics.servo_lag_s else "no lag"
-    return f"tip law {physics.tip_law}, {lag}, Pdc map {physics.pdc_law}"
+    sensor = "" if physics.sensor == SENSOR_MODEL else f", sensor model {physics.sensor}"
+    return f"tip law {physics.tip_law}, {lag}, Pdc map {physics.pdc_law}{sensor}"
 
 
 def findings_md(findings: list[tuple[str, str, str]]) -> str:

@@ -19,9 +19,10 @@ from slipguard.constants import (
 )
 from slipguard.data.dataset import load_dataset, read_manifest
 from slipguard.experiments.collect import collect, collect_trial, plan_trials
-from slipguard.messages import LEGACY_PHYSICS, RigPhysics
+from slipguard.messages import RigPhysics
 
 SOFT_LAGGED = RigPhysics(tip_law="biotac-fem", servo_lag_s=0.05)
+HERTZ_NO_LAG = RigPhysics(tip_law="hertz", servo_lag_s=0.0, pdc_law="tanh")  # the legacy rig
 SMALL = CollectConfig(objects=["box", "ball"], target_pdc=[50.0], repetitions=2)
 
 
@@ -101,21 +102,26 @@ def test_resume_refuses_another_seed(dataset):
         collect(dataset, seed=8, config=SMALL, workers=1, progress=False)
 
 
-def test_a_dataset_collected_before_physics_existed_resumes_only_on_the_legacy_rig(tmp_path):
-    """A manifest without `physics` was collected on the Hertz tip without lag (LEGACY_PHYSICS):
-    it resumes with that rig and refuses the default rig's config."""
+def test_a_dataset_recorded_before_its_sensor_was_named_does_not_resume(tmp_path):
+    """A manifest without `physics` ran the legacy rig, one without `physics.sensor` an
+    unrecorded sensor: neither resumes under the default config (it would mix two sensors)."""
     from slipguard.data.dataset import DatasetError
+    from slipguard.messages import UNRECORDED_SENSOR, decode_stored
 
     one = msgspec.structs.replace(SMALL, objects=["box"], repetitions=1, procedures=["static"])
-    legacy = msgspec.structs.replace(one, physics=LEGACY_PHYSICS)
-    collect(tmp_path, seed=7, config=legacy, workers=1, progress=False)
+    collect(tmp_path, seed=7, config=one, workers=1, progress=False)
     manifest = json.loads((tmp_path / "manifest.json").read_text())
-    del manifest["config"]["physics"]  # as written before the key
-    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
-    again = collect(tmp_path, seed=7, config=legacy, workers=1, progress=False)
-    assert len(again["trials"]) == len(manifest["trials"])
-    with pytest.raises(DatasetError, match="another config"):
-        collect(tmp_path, seed=7, config=one, workers=1, progress=False)
+    assert decode_stored(manifest["config"], CollectConfig) == one  # as recorded: resumes
+    for lost in ("sensor", "physics"):
+        config = json.loads(json.dumps(manifest["config"]))
+        if lost == "sensor":
+            del config["physics"]["sensor"]  # as written before the key
+        else:
+            del config["physics"]
+        assert decode_stored(config, CollectConfig).physics.sensor == UNRECORDED_SENSOR
+        (tmp_path / "manifest.json").write_text(json.dumps({**manifest, "config": config}))
+        with pytest.raises(DatasetError, match="another config"):
+            collect(tmp_path, seed=7, config=one, workers=1, progress=False)
 
 
 def run_cli(*args):
@@ -222,7 +228,7 @@ def test_a_rig_without_the_simulators_truth_records_nan_and_refuses_sliding_labe
 
 
 @pytest.mark.parametrize(
-    "physics", [LEGACY_PHYSICS, SOFT_LAGGED], ids=["hertz-no-lag", "soft-lagged"]
+    "physics", [HERTZ_NO_LAG, SOFT_LAGGED], ids=["hertz-no-lag", "soft-lagged"]
 )
 def test_the_finger_comes_straight_down_and_does_not_slide_as_it_touches(physics):
     """§3.2: the finger is lowered toward the object until contact. Steered by the electrodes'

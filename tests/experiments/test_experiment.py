@@ -266,3 +266,18 @@ def test_offline_leads_of_the_campaign_models_are_bounded_by_their_windows(campa
         assert 0 <= c.false_alarms <= c.static_frames and 0 <= c.already <= len(c.leads)
     text = offline_lead_md(cells)
     assert "| delta | 10 |" in text and "delta offline tau_f 10: " in text
+
+
+def test_a_campaign_refuses_a_dataset_of_another_rig(quick_dataset):
+    """--dataset collected on another rig (here: another Pdc map) than the campaign runs
+    would train its models on one sensor and test them on another: refused by name."""
+    from slipguard.cli.experiment import _check_dataset_rig
+    from slipguard.config.files import ConfigError
+    from slipguard.messages import RigPhysics
+
+    _check_dataset_rig(quick_dataset, RigPhysics())  # the quick dataset's own rig
+    with pytest.raises(ConfigError, match=r"another rig \(.*Pdc map biotac-fem\) than the "
+                                          r"campaign runs \(.*Pdc map tanh\)"):  # fmt: skip
+        _check_dataset_rig(quick_dataset, RigPhysics(pdc_law="tanh"))
+    with pytest.raises(ConfigError, match="sensor model unrecorded.*: collect it again$"):
+        _check_dataset_rig(quick_dataset, RigPhysics(sensor="unrecorded"))

@@ -402,3 +402,28 @@ def test_bad_contact_states_raise_one_line_errors():
 
 def _fields(c: ContactState) -> dict:
     return {f: getattr(c, f) for f in c.__struct_fields__}
+
+
+# --- the sensor model a store records -------------------------------------------------------
+def test_the_recorded_sensor_model_is_the_digest_of_the_parameters():
+    """constants.SENSOR_MODEL names BioTacParams' defaults: a parameter changed without it
+    fails here, so a store of the old sensor cannot resume silently on the new one."""
+    from dataclasses import replace
+
+    from slipguard.constants import SENSOR_MODEL
+    from slipguard.sensor.params import sensor_digest
+
+    assert sensor_digest() == SENSOR_MODEL
+    assert sensor_digest(replace(BioTacParams(), tac_gain=26.0)) != SENSOR_MODEL
+    assert sensor_digest(replace(BioTacParams(), pdc_law="tanh")) == SENSOR_MODEL  # the rig's
+
+
+def test_a_trial_for_another_sensor_model_is_refused_by_name():
+    from slipguard.messages import RigPhysics, TrialSpec
+    from slipguard.sensor.factory import SensorModelError, sensor_core
+
+    spec = TrialSpec(trial=0, object="box", seed=1, model="", exit_velocity=[0.0] * 3,
+                     physics=RigPhysics(sensor="unrecorded"))  # fmt: skip
+    with pytest.raises(SensorModelError, match="names sensor model 'unrecorded', this sensor is"):
+        sensor_core(spec)
+    assert sensor_core(msgspec.structs.replace(spec, physics=RigPhysics())) is not None

@@ -40,6 +40,7 @@ def test_kept_models_of_another_rig_are_refused_with_the_rigs_named(quick_regist
     import json
     import shutil
 
+    import msgspec
     import pytest
 
     from slipguard.config.files import QUICK_COLLECT
@@ -54,8 +55,13 @@ def test_kept_models_of_another_rig_are_refused_with_the_rigs_named(quick_regist
     del manifest["config"]["physics"]  # written before the key: the Hertz tip, no lag
     (tmp_path / "dataset" / "manifest.json").write_text(json.dumps(manifest))
     rigs = (
-        r"another rig \(tip law hertz, no lag, Pdc map tanh\) than the demo runs "
-        r"\(tip law biotac-fem, 50"
+        r"another rig \(tip law hertz, no lag, Pdc map tanh, sensor model unrecorded\) than "
+        r"the demo runs \(tip law biotac-fem, 50"
     )
     with pytest.raises(UserError, match=rigs):
+        prepare(tmp_path, QUICK_COLLECT)
+    manifest["config"]["physics"] = msgspec.to_builtins(QUICK_COLLECT.physics)
+    del manifest["config"]["physics"]["sensor"]  # written before stores named their sensor
+    (tmp_path / "dataset" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(UserError, match=r"Pdc map biotac-fem, sensor model unrecorded\) than"):
         prepare(tmp_path, QUICK_COLLECT)
