@@ -95,4 +95,5 @@ def test_the_cli_stores_resumes_and_reports(tmp_path):
     assert "the detectors react 20 frames in" in late and "reacts no earlier" in late
     flagged = window_why(store.root, [{"dropped": False}], 1.0, plane_physics=LEGACY_PHYSICS)
     assert "ran on another rig (tip law biotac-fem, 50 ms servo lag, Pdc map biotac-fem) than " \
-           "the campaign (tip law hertz, no lag, Pdc map tanh)" in flagged  # fmt: skip
+           "the campaign (tip law hertz, no lag, Pdc map tanh, sensor model unrecorded)" \
+           in flagged  # fmt: skip
