@@ -93,7 +93,7 @@ def arm_state(
     tip_orientation: Sequence[float],
     tip_velocity: Sequence[float],
     object_position: Sequence[float] | None,
-    sliding_speed: float | None = None,
+    sliding_speed: float,
 ) -> ArmState:
     """The ArmState message at the end of frame `seq` (world frame); `sliding_speed` is the
     simulation's truth (labels.frame_sliding_speed), for the campaigns' traces."""

@@ -293,7 +293,7 @@ def frame_classes(trial: Trial) -> dict[str, np.ndarray]:
     if trial.meta.get("source") == PENN_SOURCE:  # no labels: the phases from the signals
         try:
             phases = penn_phases(trial)
-        except PhaseError:  # a recording without a clear squeeze and slide: neither class
+        except PhaseError:  # no clear squeeze and slide: no hold, slide (nor contact) class
             phases = {"hold": slice(0, 0), "slide": slice(0, 0)}
         for name in ("hold", "slide"):
             classes[name] = np.zeros(len(label), dtype=bool)

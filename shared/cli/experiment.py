@@ -170,7 +170,12 @@ def _check_dataset_rig(dataset: Path, physics: RigPhysics) -> None:
     from slipguard.data.dataset import read_manifest
     from slipguard.experiments.report import rig_name
 
-    stored = decode_stored(read_manifest(dataset)["config"], CollectConfig).physics
+    try:
+        stored = decode_stored(read_manifest(dataset)["config"], CollectConfig).physics
+    except msgspec.ValidationError as err:
+        raise ConfigError(
+            f"--dataset {dataset}: its manifest's config is not one ({err})"
+        ) from None
     if stored != physics:
         fix = ("collect it again" if stored.sensor != physics.sensor
                else "collect it again or set [physics] to match")  # fmt: skip

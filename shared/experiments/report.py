@@ -229,13 +229,17 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
 LONG_BURST_FRAMES = 5  # a spectral burst this long is no Fig. 8 flicker
 
 
+def _burst_slid(cell: dict) -> list[tuple[float, float]]:
+    return cell.get("burst_slid") or [(math.nan, math.nan)] * len(cell["bursts"])
+
+
 def burst_sliding_check(cells: list[dict]) -> tuple[str, str, str]:
     """What the skin did while the spectral classifier said slip, in long and in short bursts:
     the median over bursts of each burst's median true sliding speed, and the share of burst
     frames sliding by the label's rule (a measurement that explains the burst check; the
     simulation's truth, absent from stores recorded before it was traced)."""
     pairs = [(n, speed, share) for c in cells if c["feature"] == "spectral"
-             for n, (speed, share) in zip(c["bursts"], c.get("burst_slid", []), strict=True)
+             for n, (speed, share) in zip(c["bursts"], _burst_slid(c), strict=True)
              if math.isfinite(speed)]  # fmt: skip
     name = (
         f"(why the bursts are long) what the skin does over the object in the spectral "

@@ -339,8 +339,8 @@ def slip_bursts(slip: np.ndarray) -> list[int]:
 def bursts_sliding(slip: np.ndarray, sliding: np.ndarray) -> list[tuple[float, float]]:
     """Per run of slip said (slip_bursts' order): the skin's median true sliding speed over
     the object (m/s) and the share of the run's frames above SLIP_SPEED_THRESH_M_S (sliding
-    by the label's rule); NaN for a run with no known speed (a real rig, or a trace recorded
-    before the speed was)."""
+    by the label's rule); NaN for a run with a frame of unknown speed (a real rig, or a trace
+    recorded before the speed was)."""
     slip, sliding = np.asarray(slip, bool), np.asarray(sliding, float)
     if slip.shape != sliding.shape:
         raise TraceError(f"slip {slip.shape} and sliding {sliding.shape} must be one per frame")
