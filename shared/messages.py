@@ -9,7 +9,8 @@ trace back to their frame.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal, TypeVar
+import types
+from typing import Annotated, Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
 import msgspec
 import numpy as np
@@ -78,6 +79,33 @@ def _sum(value: list | tuple) -> float:
         return math.nan
 
 
+def _may_hold_float(hint: Any) -> bool:
+    """Whether a field of this type can hold a float (so a NaN): float, Any, or a list, tuple,
+    dict or union that can; not int, bool, str, bytes or a nested Struct (checked itself)."""
+    if get_origin(hint) is Annotated:
+        hint = get_args(hint)[0]
+    if hint is float or hint is Any:
+        return True
+    origin = get_origin(hint)
+    if origin is Literal:
+        return any(isinstance(a, float) for a in get_args(hint))
+    if origin in (list, tuple, dict, Union, types.UnionType):
+        return any(_may_hold_float(a) for a in get_args(hint) if a is not Ellipsis)
+    return False
+
+
+_FLOAT_FIELDS: dict[type, tuple[str, ...]] = {}  # per message type, its fields _may_hold_float
+
+
+def _float_fields(kind: type) -> tuple[str, ...]:
+    fields = _FLOAT_FIELDS.get(kind)
+    if fields is None:
+        hints = get_type_hints(kind, include_extras=True)
+        fields = tuple(f for f in kind.__struct_fields__ if _may_hold_float(hints[f]))
+        _FLOAT_FIELDS[kind] = fields
+    return fields
+
+
 class _Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Base: schema version check and finiteness of every float field, run on decode too."""
 
@@ -86,7 +114,7 @@ class _Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     def __post_init__(self) -> None:
         if self.version != SCHEMA_VERSION:
             raise ValueError(f"schema version {self.version}, expected {SCHEMA_VERSION}")
-        for field in self.__struct_fields__:
+        for field in _float_fields(type(self)):
             _check_finite(field, getattr(self, field))
 
 

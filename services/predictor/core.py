@@ -44,6 +44,7 @@ class PredictorCore:
         self.check = check  # a swap must score on these trials (None: no check)
         self.fuse = fuse  # fuse in serve_only (False: the shell fuses beside its loop)
         self._served_sets = 0
+        self._served_horizons: tuple[tuple[int, int] | None, list[tuple[str, int]]] = (None, [])
         self.serve_only(models)
         self.baseline: np.ndarray | None = None
         self.run = 0  # the baseline's trial attempt, carried by every prediction
@@ -100,28 +101,52 @@ class PredictorCore:
     def on_frame(self, frame: BioTacFrame, *, infer: bool = True) -> list[SlipPrediction]:
         """p(slip) of every model for this frame; nothing until the baseline is known. With
         `infer=False` the frame only enters the features' history (a superseded frame)."""
+        tared = self.stage(frame)
+        if tared is None or not infer:
+            return []
+        self._stream.run()
+        return self.answer(frame, tared)
+
+    def stage(self, frame: BioTacFrame) -> np.ndarray | None:
+        """The frame into the features' history and the models' input rows, not yet inferred
+        (`on_frame`, or a hand's batched run, infers; then `answer`); its tared counts, or
+        None before the baseline is known."""
         if self.baseline is None:
-            return []
-        if not infer:
-            self._stream.feed(frame.vector() - self.baseline)
-            return []
+            return None
         tared = frame.vector() - self.baseline
-        probs = self._stream.push(tared)
-        labels = self._stream.labels
+        self._stream.feed(tared)
+        return tared
+
+    @property
+    def stream(self) -> StreamingPredictor:
+        """The served models' streamer (for a hand's batched inference, runtime.run_batched)."""
+        return self._stream
+
+    def answer(self, frame: BioTacFrame, tared: np.ndarray) -> list[SlipPrediction]:
+        """The predictions of the staged and inferred frame, one per served model."""
         contact = bool(tared[X_PDC] >= P_THRESH_COUNTS)  # as the labels define contact
+        probs = np.clip(self._stream.probabilities, 0.0, 1.0).tolist() if contact else None
+        labels = self._stream.labels.tolist()
         return [
             SlipPrediction(
                 seq=frame.seq,
                 stamp_ns=frame.stamp_ns,
                 model=name,
-                horizon_frames=self._models[name].card.horizon.frames,
-                probability=float(min(max(p, 0.0), 1.0)) if contact else 0.0,
-                slip=bool(label == 1) and contact,
+                horizon_frames=horizon,
+                probability=probs[i] if probs is not None else 0.0,
+                slip=labels[i] == 1 and contact,
                 contact=contact,
                 run=self.run,
             )
-            for name, p, label in zip(self.names, probs, labels, strict=True)
+            for i, (name, horizon) in enumerate(self._horizons())
         ]
+
+    def _horizons(self) -> list[tuple[str, int]]:
+        """(name, horizon in frames) of the served models, in `names` order (cached per set)."""
+        if self._served_horizons[0] != self.generation:
+            pairs = [(n, self._models[n].card.horizon.frames) for n in self.names]
+            self._served_horizons = (self.generation, pairs)
+        return self._served_horizons[1]
 
     def swap(self, card_bytes: bytes, onnx_bytes: bytes, signature: bytes = b"") -> ModelCard:
         """Validate a model and serve it under its card's name (replacing that name's model)."""

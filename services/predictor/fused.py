@@ -85,9 +85,10 @@ class FusedRun:
                  x: np.ndarray) -> None:  # fmt: skip
         self.members = tuple(members)
         self.session = session
+        self.input_name = session.get_inputs()[0].name
         self.binding = session.io_binding()
         buffers = [x]
-        self.binding.bind_ortvalue_input(session.get_inputs()[0].name, _value(x, buffers))
+        self.binding.bind_ortvalue_input(self.input_name, _value(x, buffers))
         for i, bound in enumerate(self.members):
             self.binding.bind_ortvalue_output(member_output(i, PROBA_OUTPUT),
                                               _value(bound.prob, buffers))  # fmt: skip

@@ -6,7 +6,8 @@ features), while the models are validated once and served to every finger: each 
 its own buffers to the same onnxruntime sessions, and the fused session of a feature (fused.py)
 is built once for the whole hand. Swaps, rollbacks and removals apply to every finger between
 two frames, so all fingers always answer with the same models. The API is PredictorCore's with
-a `finger` argument where state is per finger, so ModelService serves a hand unchanged.
+a `finger` argument where state is per finger, so ModelService serves a hand unchanged;
+`on_frames` answers the frames of several fingers with one inference call per model.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from slipguard.messages import BioTacFrame, SensorBaseline, SlipPrediction
 from slipguard.predictor.check_set import CheckSet
 from slipguard.predictor.core import PredictorCore
 from slipguard.predictor.models import ModelCard
-from slipguard.predictor.runtime import Fusion, SlipModel
+from slipguard.predictor.runtime import Fusion, SlipModel, run_batched
 
 
 class HandCore:
@@ -50,6 +51,17 @@ class HandCore:
                  ) -> list[SlipPrediction]:  # fmt: skip
         """p(slip) of every model for that finger's frame (PredictorCore.on_frame)."""
         return self.cores[finger].on_frame(frame, infer=infer)
+
+    def on_frames(self, frames: list[tuple[str, BioTacFrame]]) -> list[list[SlipPrediction]]:
+        """Frames of distinct fingers (one tick of the hand) in, each one's predictions out (as
+        `on_frame` gives them), with one inference call per model or fused feature for all of
+        them (runtime.run_batched): a hand's onnxruntime overhead is paid once a tick."""
+        fingers = [finger for finger, _ in frames]
+        if len(set(fingers)) != len(fingers):
+            raise ValueError(f"one frame per finger in a batch, got {fingers}")
+        staged = [(self.cores[f], frame, self.cores[f].stage(frame)) for f, frame in frames]
+        run_batched([core.stream for core, _, tared in staged if tared is not None])
+        return [[] if tared is None else core.answer(frame, tared) for core, frame, tared in staged]
 
     def has_baseline(self, finger: str) -> bool:
         return self.cores[finger].baseline is not None

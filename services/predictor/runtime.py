@@ -15,13 +15,15 @@ land in preallocated arrays, so a frame allocates nothing in onnxruntime. `Strea
 owns the feature streamers (one per distinct feature card, shared by every model reading that
 feature) and maps a tared x_t to p(slip) of each model. The models of one feature card can be
 fused (fused.py): one onnxruntime call then answers all of them, with the same probabilities.
+`run_batched` answers the streams of a hand's fingers together: their rows in one batch, one
+call per model or fused feature, each row's answer back in its stream's buffers.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import msgspec
@@ -30,7 +32,7 @@ import onnxruntime as ort
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from slipguard.constants import FEATURE_SIZE
-from slipguard.predictor.fused import FusedRun, fused_session
+from slipguard.predictor.fused import FusedRun, fused_session, member_output
 from slipguard.predictor.models import (
     CARD_FILE,
     LABEL_OUTPUT,
@@ -97,6 +99,7 @@ class BoundSession:
 
     def __init__(self, session: ort.InferenceSession, input_name: str, x: np.ndarray) -> None:
         self.session = session
+        self.input_name = input_name
         self.x = x
         self.prob = np.zeros((1, 2), dtype=np.float32)
         self.label = np.zeros(1, dtype=np.int64)
@@ -406,11 +409,72 @@ class StreamingPredictor:
     def push(self, x_t: np.ndarray) -> np.ndarray:
         """p(slip) of each model (`names` order) for the tared frame x_t (44,)."""
         self.feed(x_t)
+        self.run()
+        return self.probabilities
+
+    def run(self) -> None:
+        """Infer every model on the rows of the last frame fed."""
         for group in self._groups.values():
             group.run()
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        """p(slip) of each model (`names` order) for the last frame answered."""
         return np.array([bound.prob[0, 1] for _, _, bound in self._order], dtype=np.float64)
 
     @property
     def labels(self) -> np.ndarray:
         """The models' 0/1 classes for the last pushed frame (`names` order)."""
         return np.array([bound.label[0] for _, _, bound in self._order], dtype=np.int64)
+
+
+def run_batched(streams: Sequence[StreamingPredictor]) -> None:
+    """Answer the row each stream was last fed, one onnxruntime call per model (or per fused
+    feature group) for all streams together, each stream's answers landing in its own buffers
+    as its `push` would write them. For the streams of a hand (every finger serves the same
+    models); streams serving different models, or a single one, run one by one."""
+    if len(streams) < 2 or not _same_models(streams):
+        for stream in streams:
+            stream.run()
+        return
+    for key in streams[0]._groups:
+        groups = [stream._groups[key] for stream in streams]
+        X = np.concatenate([g.x for g in groups])
+        runs = [g.fused for g in groups]
+        if all(r is not None and r.session is runs[0].session for r in runs):
+            _run_fused(runs, X)
+        else:  # one call per model, all rows at once
+            for i in range(len(groups[0].members)):
+                _scatter(groups[0].members[i][1].session, groups[0].members[i][1].input_name,
+                         X, [g.members[i][1] for g in groups])  # fmt: skip
+
+
+def _same_models(streams: Sequence[StreamingPredictor]) -> bool:
+    """Whether the streams serve the same sessions in the same feature groups and order."""
+
+    def layout(s: StreamingPredictor) -> tuple:
+        return tuple((k, tuple(id(b.session) for b in g.bounds())) for k, g in s._groups.items())
+
+    first = layout(streams[0])
+    return all(layout(s) == first for s in streams[1:])
+
+
+def _run_fused(runs: Sequence[FusedRun], X: np.ndarray) -> None:
+    """The fused session shared by `runs` on every row of X at once; row j to runs[j]."""
+    n = len(runs[0].members)
+    names = [member_output(i, out) for i in range(n) for out in (LABEL_OUTPUT, PROBA_OUTPUT)]
+    got = runs[0].session.run(names, {runs[0].input_name: X})
+    for i in range(n):
+        label, prob = got[2 * i], got[2 * i + 1]
+        for j, run in enumerate(runs):
+            run.members[i].label[0] = label[j]
+            run.members[i].prob[0] = prob[j]
+
+
+def _scatter(session: ort.InferenceSession, input_name: str, X: np.ndarray,
+             bounds: Sequence[BoundSession]) -> None:  # fmt: skip
+    """One model's session on every row of X; row j's answer into bounds[j]'s buffers."""
+    label, prob = session.run([LABEL_OUTPUT, PROBA_OUTPUT], {input_name: X})
+    for j, bound in enumerate(bounds):
+        bound.label[0] = label[j]
+        bound.prob[0] = prob[j]

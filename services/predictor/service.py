@@ -69,6 +69,7 @@ class PredictorService:
             shell.subscribe_ordered(keys.sensor(finger), sensor, capacity=cap)
         shell.queryable(keys.trial("predictor"), self.on_trial)
         ModelService(self.core).declare(shell)
+        self._batch: list[tuple[str, BioTacFrame, int]] | None = None  # fingers of this tick
         self._fuser = ThreadPoolExecutor(1, thread_name_prefix="fuse")
         self._fusing: Future[Fusion] | None = None
         self._fused_generation: tuple | None = None
@@ -124,7 +125,9 @@ class PredictorService:
     def on_frame(self, finger: str, frame: BioTacFrame) -> None:
         """Predict this finger's frame with every model. Real time: if a newer message of that
         finger is already waiting, this frame only enters its features' history (counted
-        superseded), so a predictor that fell behind answers the newest frame, not a backlog."""
+        superseded), so a predictor that fell behind answers the newest frame, not a backlog;
+        and the frames already waiting from the hand's other fingers are answered with it, one
+        inference call for them all (HandCore.on_frames)."""
         self.refuse()
         received = self.shell.received_ns
         keys = self.shell.keys
@@ -133,9 +136,20 @@ class PredictorService:
             self.core.on_frame(finger, frame, infer=False)
             self.shell.counters.add(keys.frame(finger), "superseded")
             return
-        for pred in self.core.on_frame(finger, frame):
-            latency = max(time.perf_counter_ns() - received, 0)
-            self.shell.publish(keys.slip(finger, pred.model), replace(pred, latency_ns=latency))
+        if self._batch is not None:  # delivered by the batch below: answered with it
+            self._batch.append((finger, frame, received))
+            return
+        self._batch = [(finger, frame, received)]
+        try:
+            if self.realtime and len(self.fingers) > 1:
+                self.shell.deliver_queued(keys.sensor(f) for f in self.fingers if f != finger)
+        finally:
+            batch, self._batch = self._batch, None
+        answers = self.core.on_frames([(f, fr) for f, fr, _ in batch])
+        for (f, _, received), predictions in zip(batch, answers, strict=True):
+            for pred in predictions:
+                latency = max(time.perf_counter_ns() - received, 0)
+                self.shell.publish(keys.slip(f, pred.model), replace(pred, latency_ns=latency))
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:

@@ -77,6 +77,12 @@ class Inbox:
             lane = min(heads, key=lambda la: la.items[0][0])
             return lane, lane.items.popleft()[1]
 
+    def take(self, lane: Lane) -> Any | None:
+        """The oldest item of `lane`, out of turn (None if it is empty): for a handler that
+        answers, in one batch, what already waits on other lanes."""
+        with self._cond:
+            return lane.items.popleft()[1] if lane.items else None
+
     def queued(self, lane: Lane | None = None) -> int:
         """Items waiting in `lane` (None: in every lane) now: is newer input already there?"""
         with self._cond:

@@ -274,6 +274,19 @@ class ServiceShell:
         already there and skip, or put off, stale work."""
         return self._inbox.queued(None if key is None else self._lanes[key])
 
+    def deliver_queued(self, keys: Iterable[str]) -> int:
+        """Handle now, out of turn, the oldest waiting message of each ordered subscription in
+        `keys`, through its usual route (a handler batching what has already arrived on the
+        other streams: one inference for every finger of a hand); how many were handled."""
+        handled = 0
+        for key in keys:
+            lane = self._lanes[key]
+            item = self._inbox.take(lane)
+            if item is not None:
+                lane.deliver(item)
+                handled += 1
+        return handled
+
     def _count_drop(self, lane: Lane, item: Any) -> None:
         """A full lane evicted `item`: count it where its receipt would have been counted (an
         ordered lane's samples under their concrete key); a `latest` lane's was superseded."""

@@ -383,6 +383,39 @@ def test_a_latest_lane_keeps_the_newest_message_and_counts_the_rest_superseded(p
     assert (h.superseded, h.dropped, h.keys[key].received) == (29, 0, 1)
 
 
+def test_a_handler_takes_the_other_streams_waiting_heads_out_of_turn(pair):
+    """A hand's predictor: the frame in hand, then the oldest waiting frame of each other
+    finger, handled through its own route and counted; nothing else is taken."""
+    a, b = pair
+    got: list[tuple[str, int]] = []
+    fingers = ["f0", "f1", "f2"]
+
+    def on_frame(finger: str, frame: BioTacFrame) -> None:
+        got.append((finger, frame.seq))
+        if finger == "f0" and frame.seq == 0:
+            took = a.deliver_queued(a.keys.sensor(f) for f in fingers if f != "f0")
+            got.append(("took", took))
+
+    for f in fingers:
+        routes = {a.keys.frame(f): (BioTacFrame, lambda m, f=f: on_frame(f, m))}
+        a.subscribe_ordered(a.keys.sensor(f), routes)
+    block = zenoh.CongestionControl.BLOCK
+    pubs = {f: b.session.declare_publisher(a.keys.frame(f), congestion_control=block)
+            for f in fingers}  # fmt: skip
+    for pub in pubs.values():
+        wait_matched(pub)
+    pubs["f0"].put(encode(heartbeat.rest_frame(0, 0)))
+    for seq in range(2):  # f1 has two frames waiting, f2 one
+        pubs["f1"].put(encode(heartbeat.rest_frame(seq, seq)))
+    pubs["f2"].put(encode(heartbeat.rest_frame(0, 0)))
+    end = time.monotonic() + WAIT_S
+    while a.queued() < 4 and time.monotonic() < end:
+        time.sleep(0.02)
+    a.spin(0.2)
+    assert got == [("f0", 0), ("f1", 0), ("f2", 0), ("took", 2), ("f1", 1)]
+    assert a.counters.get(a.keys.frame("f1"), "received") == 2
+
+
 # -- liveliness ------------------------------------------------------------------------------
 def test_liveliness_watcher_sees_a_killed_process_go(capsys):
     shell, ep = probe()

@@ -102,3 +102,62 @@ def test_a_hand_needs_distinct_fingers(hand_setup):
     for fingers in ([], ["index", "index"]):
         with pytest.raises(ValueError, match="distinct finger names"):
             HandCore(fingers, load_registry(reg.root))
+
+
+def batched(hand: HandCore, trials, skip_baseline: str | None = None) -> dict[str, list]:
+    """Each finger's predictions, every tick's frames answered together (on_frames)."""
+    out: dict[str, list] = {f: [] for f in hand.fingers}
+    for finger, trial in zip(hand.fingers, trials, strict=True):
+        if finger != skip_baseline:
+            hand.on_baseline(finger, baseline_of(trial))
+    streams = [list(frames_of(t)) for t in trials]
+    for i in range(max(map(len, streams))):
+        tick = [(f, s[i]) for f, s in zip(hand.fingers, streams, strict=True) if i < len(s)]
+        for (finger, _), predictions in zip(tick, hand.on_frames(tick), strict=True):
+            out[finger] += predictions
+    return out
+
+
+@pytest.mark.parametrize("fuse", [True, False])
+def test_a_tick_answered_in_one_batch_equals_each_finger_alone(hand_setup, fuse):
+    reg, _, trials = hand_setup
+    hand = HandCore(FINGERS, load_registry(reg.root), fuse=fuse)
+    assert hand.fused == (3 if fuse else 0)
+    got = batched(hand, trials)
+    for finger, trial in zip(FINGERS, trials, strict=True):
+        assert got[finger] == alone(reg, trial), finger  # bit for bit: same probabilities
+    assert len({tuple(p.probability for p in got[f]) for f in FINGERS}) == 3
+
+
+def test_a_batch_skips_a_finger_without_baseline_and_refuses_a_finger_twice(hand_setup):
+    reg, _, trials = hand_setup
+    hand = HandCore(FINGERS, load_registry(reg.root))
+    got = batched(hand, trials, skip_baseline="index")
+    assert got["index"] == [] and got["thumb"] == alone(reg, trials[0])
+    frame = next(iter(frames_of(trials[0])))
+    with pytest.raises(ValueError, match="one frame per finger"):
+        hand.on_frames([("thumb", frame), ("thumb", frame)])
+
+
+def test_a_batch_after_a_swap_on_every_finger_uses_the_new_model(hand_setup):
+    reg, made, trials = hand_setup
+    hand = HandCore(FINGERS, load_registry(reg.root))
+    card_b, onnx_b = made["delta-t05-b"]
+    card = replace(card_b, name="delta-t05")
+    hand.install(hand.prepare(encode_card(card), onnx_b))  # unfused until fused again
+    new = load_registry(reg.root, ["delta-t00"]) + [SlipModel(card, onnx_b, "b")]
+    new += load_registry(reg.root, ["single-t05"])
+    got = batched(hand, trials)
+    for finger, trial in zip(FINGERS, trials, strict=True):
+        assert got[finger] == alone(reg, trial, new), finger
+
+
+def test_the_fingers_of_a_hand_batch_and_streams_of_other_models_do_not(hand_setup):
+    from slipguard.predictor.runtime import _same_models
+
+    reg, _, _ = hand_setup
+    for fuse in (True, False):
+        hand = HandCore(FINGERS, load_registry(reg.root), fuse=fuse)
+        assert _same_models([c.stream for c in hand.cores.values()])
+    other = PredictorCore(load_registry(reg.root, ["delta-t00"]))
+    assert not _same_models([hand.cores["thumb"].stream, other.stream])
