@@ -118,5 +118,7 @@ class HandCore:
         return sum(core.fused for core in self.cores.values())
 
     @property
-    def generation(self) -> tuple[tuple[int, int], ...]:
-        return tuple(core.generation for core in self.cores.values())
+    def generation(self) -> tuple[int, int]:
+        """Changes with every change of the served set (which every finger makes together, so
+        the first finger's count stands for the hand: read on every frame, it costs O(1))."""
+        return self._first.generation

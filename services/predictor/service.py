@@ -70,6 +70,8 @@ class PredictorService:
         shell.queryable(keys.trial("predictor"), self.on_trial)
         ModelService(self.core).declare(shell)
         self._batch: list[tuple[str, BioTacFrame, int]] | None = None  # fingers of this tick
+        self._sensor_keys = {f: keys.sensor(f) for f in self.fingers}
+        self._slip_keys: dict[tuple[str, str], str] = {}
         self._fuser = ThreadPoolExecutor(1, thread_name_prefix="fuse")
         self._fusing: Future[Fusion] | None = None
         self._fused_generation: tuple | None = None
@@ -107,6 +109,8 @@ class PredictorService:
         """At start and after a change of the served set, fuse its features off the loop (a
         restarted predictor answers before that is done); install the result here, between
         two frames (a run built for a set since changed is dropped)."""
+        if self._fusing is None and self.core.generation == self._fused_generation:
+            return  # the usual frame: nothing changed, nothing being fused
         if self._fusing is not None:
             if not self._fusing.done():
                 return
@@ -130,11 +134,10 @@ class PredictorService:
         inference call for them all (HandCore.on_frames)."""
         self.refuse()
         received = self.shell.received_ns
-        keys = self.shell.keys
-        if (self.realtime and self.core.has_baseline(finger)
-                and self.shell.queued(keys.sensor(finger))):  # fmt: skip
+        lane = self._sensor_keys[finger]
+        if self.realtime and self.core.has_baseline(finger) and self.shell.queued(lane):
             self.core.on_frame(finger, frame, infer=False)
-            self.shell.counters.add(keys.frame(finger), "superseded")
+            self.shell.counters.add(self.shell.keys.frame(finger), "superseded")
             return
         if self._batch is not None:  # delivered by the batch below: answered with it
             self._batch.append((finger, frame, received))
@@ -142,14 +145,22 @@ class PredictorService:
         self._batch = [(finger, frame, received)]
         try:
             if self.realtime and len(self.fingers) > 1:
-                self.shell.deliver_queued(keys.sensor(f) for f in self.fingers if f != finger)
+                self.shell.deliver_queued(k for f, k in self._sensor_keys.items() if f != finger)
         finally:
             batch, self._batch = self._batch, None
         answers = self.core.on_frames([(f, fr) for f, fr, _ in batch])
         for (f, _, received), predictions in zip(batch, answers, strict=True):
             for pred in predictions:
                 latency = max(time.perf_counter_ns() - received, 0)
-                self.shell.publish(keys.slip(f, pred.model), replace(pred, latency_ns=latency))
+                self.shell.publish(self._slip_key(f, pred.model),
+                                   replace(pred, latency_ns=latency))  # fmt: skip
+
+    def _slip_key(self, finger: str, model: str) -> str:
+        """`predictor/<finger>/slip/<model>`, built (and checked) once per pair."""
+        key = self._slip_keys.get((finger, model))
+        if key is None:
+            key = self._slip_keys[finger, model] = self.shell.keys.slip(finger, model)
+        return key
 
 
 def add_subcommand(sub: argparse._SubParsersAction) -> None:

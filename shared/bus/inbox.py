@@ -14,6 +14,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+ORDER_COMPACT = 1 << 16  # arrival entries kept before those of evicted items are dropped
+
 
 @dataclass
 class Lane:
@@ -34,6 +36,7 @@ class Inbox:
     def __init__(self, on_drop: Callable[[Lane, Any], None]) -> None:
         self._cond = threading.Condition(threading.Lock())
         self._lanes: list[Lane] = []
+        self._order: deque[tuple[int, Lane]] = deque()  # (arrival number, lane) of every push
         self._n = 0
         self._on_drop = on_drop
 
@@ -60,6 +63,10 @@ class Inbox:
                 evicted = lane.items.popleft()[1]
             self._n += 1
             lane.items.append((self._n, item))
+            self._order.append((self._n, lane))
+            if len(self._order) > ORDER_COMPACT:  # evicted items' entries, the loop stalled
+                entries = ((n, la) for la in self._lanes for n, _ in la.items)
+                self._order = deque(sorted(entries, key=lambda e: e[0]))
             lane.peak = max(lane.peak, len(lane.items))
             self._cond.notify()
         if evicted is not None:
@@ -68,14 +75,17 @@ class Inbox:
                 lane.evict(evicted)
 
     def pop(self, timeout: float) -> tuple[Lane, Any] | None:
+        """The oldest item across lanes, waiting up to `timeout` s for one (None: none came).
+        The arrival order is kept beside the lanes, so a pop costs O(1) however many lanes
+        (a hand of 50 fingers); an entry whose item was evicted or taken is skipped."""
         with self._cond:
-            if not any(lane.items for lane in self._lanes):
+            if not self._order:
                 self._cond.wait(timeout)
-            heads = [lane for lane in self._lanes if lane.items]
-            if not heads:
-                return None
-            lane = min(heads, key=lambda la: la.items[0][0])
-            return lane, lane.items.popleft()[1]
+            while self._order:
+                n, lane = self._order.popleft()
+                if lane.items and lane.items[0][0] == n:
+                    return lane, lane.items.popleft()[1]
+            return None
 
     def take(self, lane: Lane) -> Any | None:
         """The oldest item of `lane`, out of turn (None if it is empty): for a handler that
