@@ -80,18 +80,22 @@ def _sum(value: list | tuple) -> float:
 
 
 def _may_hold_float(hint: Any) -> bool:
-    """Whether a field of this type can hold a float (so a NaN): float, Any, or a list, tuple,
-    dict or union that can; not int, bool, str, bytes or a nested Struct (checked itself)."""
+    """Whether a field of this type can hold a float (so a NaN). Only int, bool, str, bytes,
+    None, a nested Struct (checked itself) and a Literal of no float cannot; a list, tuple,
+    dict or union can if a member type can; anything else is assumed to (a bare list, object).
+    An int field given a float in Python is not looked at: msgspec refuses it on decode."""
     if get_origin(hint) is Annotated:
         hint = get_args(hint)[0]
-    if hint is float or hint is Any:
-        return True
+    if hint in (int, bool, str, bytes, type(None)):
+        return False
+    if isinstance(hint, type) and issubclass(hint, msgspec.Struct):
+        return False
     origin = get_origin(hint)
     if origin is Literal:
         return any(isinstance(a, float) for a in get_args(hint))
-    if origin in (list, tuple, dict, Union, types.UnionType):
+    if origin in (list, tuple, dict, Union, types.UnionType) and get_args(hint):
         return any(_may_hold_float(a) for a in get_args(hint) if a is not Ellipsis)
-    return False
+    return True
 
 
 _FLOAT_FIELDS: dict[type, tuple[str, ...]] = {}  # per message type, its fields _may_hold_float

@@ -199,3 +199,18 @@ def test_stored_physics_without_a_later_key_decodes_as_the_rig_it_ran(monkeypatc
         decode_stored({"physics": {"pdc_law": "linear"}}, PlaneCampaign)
     with pytest.raises(msgspec.ValidationError, match="physics"):  # not a table: named
         decode_stored({"physics": None}, PlaneCampaign)
+
+
+def test_the_finiteness_check_looks_at_every_field_that_can_hold_a_float():
+    from typing import Annotated, Literal
+
+    from msgspec import Meta
+
+    from slipguard.messages import Material, _may_hold_float
+
+    can = [float, list[float], list[list[float]], float | None, Annotated[float, Meta(ge=0)],
+           Literal[0.5, 1], dict[str, float], tuple[int, float], list, object]  # fmt: skip
+    cannot = [int, bool, str, bytes, list[int], Literal["a", 1], int | None, Material,
+              Annotated[list[int], Meta(max_length=3)]]  # fmt: skip
+    assert [t for t in can if not _may_hold_float(t)] == []
+    assert [t for t in cannot if _may_hold_float(t)] == []

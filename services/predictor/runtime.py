@@ -432,21 +432,32 @@ def run_batched(streams: Sequence[StreamingPredictor]) -> None:
     """Answer the row each stream was last fed, one onnxruntime call per model (or per fused
     feature group) for all streams together, each stream's answers landing in its own buffers
     as its `push` would write them. For the streams of a hand (every finger serves the same
-    models); streams serving different models, or a single one, run one by one."""
+    models); streams serving different models, or a single one, run one by one, and so does a
+    feature group whose graph refuses a batch (its input's first dimension fixed at 1)."""
     if len(streams) < 2 or not _same_models(streams):
         for stream in streams:
             stream.run()
         return
     for key in streams[0]._groups:
         groups = [stream._groups[key] for stream in streams]
-        X = np.concatenate([g.x for g in groups])
-        runs = [g.fused for g in groups]
-        if all(r is not None and r.session is runs[0].session for r in runs):
-            _run_fused(runs, X)
-        else:  # one call per model, all rows at once
-            for i in range(len(groups[0].members)):
-                _scatter(groups[0].members[i][1].session, groups[0].members[i][1].input_name,
-                         X, [g.members[i][1] for g in groups])  # fmt: skip
+        try:
+            _run_group(groups)
+        except Exception:  # a graph that takes one row only (a fixed batch dimension)
+            for group in groups:
+                group.run()
+
+
+def _run_group(groups: Sequence[_Group]) -> None:
+    """The groups' rows as one batch through their shared fused session, or one call per
+    member model."""
+    X = np.concatenate([g.x for g in groups])
+    runs = [g.fused for g in groups]
+    if all(r is not None and r.session is runs[0].session for r in runs):
+        _run_fused(runs, X)
+        return
+    for i in range(len(groups[0].members)):
+        _scatter(groups[0].members[i][1].session, groups[0].members[i][1].input_name, X,
+                 [g.members[i][1] for g in groups])  # fmt: skip
 
 
 def _same_models(streams: Sequence[StreamingPredictor]) -> bool:

@@ -38,6 +38,7 @@ class Inbox:
         self._lanes: list[Lane] = []
         self._order: deque[tuple[int, Lane]] = deque()  # (arrival number, lane) of every push
         self._n = 0
+        self._live = 0  # items waiting in the lanes
         self._on_drop = on_drop
 
     def lane(
@@ -62,9 +63,10 @@ class Inbox:
             if lane.capacity is not None and len(lane.items) >= lane.capacity:
                 evicted = lane.items.popleft()[1]
             self._n += 1
+            self._live += evicted is None
             lane.items.append((self._n, item))
             self._order.append((self._n, lane))
-            if len(self._order) > ORDER_COMPACT:  # evicted items' entries, the loop stalled
+            if len(self._order) > max(ORDER_COMPACT, 2 * self._live):  # mostly stale entries
                 entries = ((n, la) for la in self._lanes for n, _ in la.items)
                 self._order = deque(sorted(entries, key=lambda e: e[0]))
             lane.peak = max(lane.peak, len(lane.items))
@@ -84,14 +86,22 @@ class Inbox:
             while self._order:
                 n, lane = self._order.popleft()
                 if lane.items and lane.items[0][0] == n:
+                    self._live -= 1
                     return lane, lane.items.popleft()[1]
             return None
 
-    def take(self, lane: Lane) -> Any | None:
-        """The oldest item of `lane`, out of turn (None if it is empty): for a handler that
-        answers, in one batch, what already waits on other lanes."""
+    def take_heads(self, lanes: list[Lane]) -> list[tuple[Lane, Any]]:
+        """The oldest item of each of `lanes` that is older than everything waiting on the
+        other lanes, in arrival order: what a handler may answer in one batch with the item in
+        hand without handling anything out of order (a query that came first stops it)."""
         with self._cond:
-            return lane.items.popleft()[1] if lane.items else None
+            chosen = set(map(id, lanes))
+            others = [la.items[0][0] for la in self._lanes if la.items and id(la) not in chosen]
+            limit = min(others, default=self._n + 1)
+            heads = sorted((la.items[0][0], i) for i, la in enumerate(lanes)
+                           if la.items and la.items[0][0] < limit)  # fmt: skip
+            self._live -= len(heads)
+            return [(lanes[i], lanes[i].items.popleft()[1]) for _, i in heads]
 
     def queued(self, lane: Lane | None = None) -> int:
         """Items waiting in `lane` (None: in every lane) now: is newer input already there?"""

@@ -275,17 +275,15 @@ class ServiceShell:
         return self._inbox.queued(None if key is None else self._lanes[key])
 
     def deliver_queued(self, keys: Iterable[str]) -> int:
-        """Handle now, out of turn, the oldest waiting message of each ordered subscription in
-        `keys`, through its usual route (a handler batching what has already arrived on the
-        other streams: one inference for every finger of a hand); how many were handled."""
-        handled = 0
-        for key in keys:
-            lane = self._lanes[key]
-            item = self._inbox.take(lane)
-            if item is not None:
-                lane.deliver(item)
-                handled += 1
-        return handled
+        """Handle now, through its usual route, the oldest waiting message of each ordered
+        subscription in `keys` that came before anything waiting elsewhere (a handler batching
+        what has already arrived on the other streams: one inference for every finger of a
+        hand; the arrival order stays as the loop would keep it); how many were handled. Their
+        health latency ends when their handler returns, before the batch is answered."""
+        taken = self._inbox.take_heads([self._lanes[key] for key in keys])
+        for lane, item in taken:
+            lane.deliver(item)
+        return len(taken)
 
     def _count_drop(self, lane: Lane, item: Any) -> None:
         """A full lane evicted `item`: count it where its receipt would have been counted (an

@@ -26,12 +26,27 @@ def test_pop_gives_what_is_left_in_arrival_order(ops, capacity):
     lanes = [box.lane(f"k{i}", capacity, print) for i in range(4)]
     for n, (i, take) in enumerate(ops):
         if take:
-            box.take(lanes[i])
+            box.take_heads([lanes[i], lanes[(i + 1) % 4]])
         else:
             box.push(lanes[i], n)
     left = sorted((n, lane.key) for lane in lanes for _, n in lane.items)
     assert drain(box) == [(key, n) for n, key in left]
     assert box.queued() == 0
+
+
+def test_heads_are_taken_in_arrival_order_and_only_before_what_waits_elsewhere():
+    box = ib.Inbox(lambda lane, item: None)
+    control, a, b = (box.lane(k, None, print) for k in ("control", "a", "b"))
+    box.push(b, "b0")
+    box.push(a, "a0")
+    box.push(a, "a1")
+    box.push(control, "swap")  # came after b0 and a0: they may still be batched
+    box.push(b, "b1")
+    got = box.take_heads([a, b])
+    assert [(lane.key, item) for lane, item in got] == [("b", "b0"), ("a", "a0")]
+    assert [item for _, item in box.take_heads([a, b])] == ["a1"]  # b1 came after the swap
+    assert box.take_heads([a, b]) == []
+    assert drain(box) == [("control", "swap"), ("b", "b1")]
 
 
 def test_a_latest_lane_and_a_full_lane_leave_no_stale_pop():
@@ -54,3 +69,19 @@ def test_the_arrival_record_is_compacted_when_the_loop_stalls(monkeypatch):
         box.push(latest, n)
     assert len(box._order) <= 51
     assert drain(box) == [("frames", -1), ("cmd", 499)]
+
+
+def test_many_waiting_items_do_not_compact_on_every_push(monkeypatch):
+    """A lockstep flood: more items wait than the compaction threshold; the record is rebuilt
+    only when stale entries make up half of it, not on every push."""
+    monkeypatch.setattr(ib, "ORDER_COMPACT", 50)
+    box = ib.Inbox(lambda lane, item: None)
+    lane = box.lane("frames", None, print)
+    sorts = []
+    real = ib.sorted if hasattr(ib, "sorted") else sorted
+    monkeypatch.setattr(ib, "sorted", lambda *a, **k: sorts.append(1) or real(*a, **k),
+                        raising=False)  # fmt: skip
+    for n in range(300):
+        box.push(lane, n)
+    assert sorts == []  # every entry is live
+    assert drain(box) == [("frames", n) for n in range(300)]

@@ -3,6 +3,7 @@ and swapped together, one fused session for the whole hand."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from msgspec.structs import replace
 from test_predictor_core import baseline_of, frames_of
@@ -161,3 +162,24 @@ def test_the_fingers_of_a_hand_batch_and_streams_of_other_models_do_not(hand_set
         assert _same_models([c.stream for c in hand.cores.values()])
     other = PredictorCore(load_registry(reg.root, ["delta-t00"]))
     assert not _same_models([hand.cores["thumb"].stream, other.stream])
+
+
+def test_a_model_that_takes_one_row_at_a_time_still_answers_every_finger(hand_setup):
+    """A graph whose input's batch dimension is fixed at 1 refuses a batch: its group falls
+    back to one call per finger, with the same answers."""
+    import onnx
+
+    from slipguard.predictor.models import sha256_hex
+
+    reg, made, trials = hand_setup
+    card, onnx_bytes = made["delta-t00"]
+    graph = onnx.load_model_from_string(onnx_bytes)
+    graph.graph.input[0].type.tensor_type.shape.dim[0].dim_value = 1
+    fixed = graph.SerializeToString()
+    model = SlipModel(replace(card, onnx_sha256=sha256_hex(fixed), onnx_bytes=len(fixed)), fixed)
+    with pytest.raises(Exception, match="Expected: 1|dimension"):
+        model.predict(np.zeros((2, model.size), np.float32))
+    hand = HandCore(FINGERS, [model])
+    got = batched(hand, trials)
+    for finger, trial in zip(FINGERS, trials, strict=True):
+        assert got[finger] == alone(reg, trial, [model]), finger
