@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slipguard.constants import TIP_RADIUS_M
+from slipguard.constants import PDC_PA_PER_COUNT, TIP_RADIUS_M
 
 SKIN_YOUNG_PA = 1.55e6  # NVlabs/biotac_sim sim_biotac.py: elastic modulus 1.55223093e6 Pa
 SKIN_POISSON = 0.316  # ditto: Poisson's ratio 0.316454280
@@ -168,6 +168,33 @@ BIOTAC_FEM_FLUID_PA = (100.0, 250.0, 429.0, 641.0, 886.0, 1178.0, 1510.0, 1893.0
 # tanh ceiling at 450 counts (services/sensor/params.py), the rig of stores made before.
 PDC_LAWS = ("tanh", "biotac-fem")
 DEFAULT_PDC_LAW = "biotac-fem"
+_FEM_FORCE = np.array((0.0, *BIOTAC_FEM_FORCE_N))
+_FEM_PA = np.array((0.0, *BIOTAC_FEM_FLUID_PA))
+_FEM_PA_PER_N = (_FEM_PA[-1] - _FEM_PA[-2]) / (_FEM_FORCE[-1] - _FEM_FORCE[-2])  # past 1.54 N
+
+
+def fem_pdc_counts(fn: np.ndarray | float, counts_per_pa: float = 1 / PDC_PA_PER_COUNT):
+    """Tared Pdc counts of the FE model's fluid pressure at normal force fn (N), continued past
+    the source's 1.54 N at its last slope (pdc_law "biotac-fem")."""
+    fn = np.asarray(fn, dtype=float)
+    pa = np.interp(fn, _FEM_FORCE, _FEM_PA) + _FEM_PA_PER_N * np.maximum(fn - _FEM_FORCE[-1], 0)
+    return counts_per_pa * pa
+
+
+def fem_pdc_stiffness(pdc: float) -> float:
+    """d Pdc / d indentation (counts per m) of the nominal FE BioTac (its tip law and its Pdc
+    map) at tared Pdc `pdc`: the gain from the finger's motion along the normal to Pdc that
+    the surveying loop closes around (controller/survey.py). 66 counts/mm at 20 counts, 146 at
+    80, 230 near 170, rising as the skin bottoms out."""
+    pa = max(float(pdc), 0.0) * PDC_PA_PER_COUNT
+    if pa <= _FEM_PA[-1]:
+        fn = float(np.interp(pa, _FEM_PA, _FEM_FORCE))
+        k = min(int(np.searchsorted(_FEM_PA, pa, side="right")), len(_FEM_PA) - 1)
+        pa_per_n = (_FEM_PA[k] - _FEM_PA[k - 1]) / (_FEM_FORCE[k] - _FEM_FORCE[k - 1])
+    else:
+        fn = _FEM_FORCE[-1] + (pa - _FEM_PA[-1]) / _FEM_PA_PER_N
+        pa_per_n = _FEM_PA_PER_N
+    return pa_per_n / PDC_PA_PER_COUNT * BIOTAC_FEM_TIP.tangent(fn)
 
 
 HERTZ_TIP = PowerLawTip("hertz", _HERTZ, 1.5)

@@ -17,7 +17,7 @@ def controller_core(spec: TrialSpec, **limits: float) -> Stabilizer | Collection
     "collect" spec gets its collection procedure, its pressure loop set for the rig's servo lag
     (the arm's limits hold there too)."""
     if check_scenario(spec).collection is not None:
-        return CollectionCore(spec.collection, servo_lag_s=spec.physics.servo_lag_s)
+        return CollectionCore(spec.collection, spec.physics)
     config = StabilizerConfig(
         model=spec.model,
         delta=spec.delta,

@@ -33,8 +33,16 @@ from slipguard.constants import (
 )
 from slipguard.controller.survey import SurveyController, SurveyGains
 from slipguard.geometry import quat_to_matrix
-from slipguard.messages import ArmState, BioTacFrame, CollectionPlan, SensorBaseline, SlipPrediction
+from slipguard.messages import (
+    ArmState,
+    BioTacFrame,
+    CollectionPlan,
+    RigPhysics,
+    SensorBaseline,
+    SlipPrediction,
+)
 from slipguard.messages import VelocityCommand as Cmd
+from slipguard.skin_mechanics import fem_pdc_stiffness
 from slipguard.tactile.normal import contact_normal
 
 
@@ -148,6 +156,7 @@ class CollectionProcedure:
         plan = self.plan
         if plan.procedure == "slip":
             self._v_des = plan.survey_speed * tangent_direction(self._normal, plan.survey_angle)
+            self._pd.integrate = True  # the slide's leak into the normal (survey.py)
         self.reached_target = True
         self._enter(Phase.SURVEY)
 
@@ -158,7 +167,9 @@ class CollectionProcedure:
             self._enter(Phase.RETREAT)
         if plan.procedure == "static":
             return np.zeros(3)  # static contact: the arm stays where the target was reached
-        return self._pd.command(pdc, self._normal, self._v_des)
+        ramp_frames = plan.gains.ti * FRAME_HZ  # v_des ramps in over the integral time
+        ramp = min(1.0, self._frames_in_phase / ramp_frames) if ramp_frames > 0 else 1.0
+        return self._pd.command(pdc, self._normal, ramp * self._v_des)
 
     def _retreat_step(self, pdc: float) -> np.ndarray:
         plan = self.plan
@@ -174,10 +185,18 @@ class CollectionProcedure:
         return self.phase == Phase.DONE
 
 
-def procedure_plan(plan: CollectionPlan, servo_lag_s: float = 0.0) -> ProcedurePlan:
-    """The procedure of a TrialSpec's collection plan on an arm with servo lag `servo_lag_s`
-    (its pressure loop's gains scaled for it, SurveyGains.for_servo_lag; the defaults for
-    everything else)."""
+def survey_gains(target_pdc: float, physics: RigPhysics) -> SurveyGains:
+    """The pressure loop of a collection on the rig `physics`: on the FE BioTac (its tip law
+    and Pdc map, the default rig) the PI loop designed on the Pdc stiffness at the target;
+    on the rigs of older stores the PD gains they were collected with, scaled for the lag."""
+    if physics.tip_law == "biotac-fem" and physics.pdc_law == "biotac-fem":
+        return SurveyGains.designed(fem_pdc_stiffness(target_pdc), physics.servo_lag_s)
+    return SurveyGains().for_servo_lag(physics.servo_lag_s)
+
+
+def procedure_plan(plan: CollectionPlan, physics: RigPhysics) -> ProcedurePlan:
+    """The procedure of a TrialSpec's collection plan on the rig `physics` (its pressure
+    loop, survey_gains; the defaults for everything else)."""
     return ProcedurePlan(
         procedure=plan.procedure,
         target_pdc=plan.target_pdc,
@@ -185,7 +204,7 @@ def procedure_plan(plan: CollectionPlan, servo_lag_s: float = 0.0) -> ProcedureP
         survey_angle=plan.survey_angle,
         settle_frames=plan.settle_frames,
         survey_s=plan.survey_s,
-        gains=SurveyGains().for_servo_lag(servo_lag_s),
+        gains=survey_gains(plan.target_pdc, physics),
     )
 
 
@@ -198,8 +217,8 @@ class CollectionCore:
     awaits_predictions = False
     predictor_alive = True  # not watched: collection needs no predictor
 
-    def __init__(self, plan: CollectionPlan, servo_lag_s: float = 0.0) -> None:
-        self.procedure = CollectionProcedure(procedure_plan(plan, servo_lag_s))
+    def __init__(self, plan: CollectionPlan, physics: RigPhysics) -> None:
+        self.procedure = CollectionProcedure(procedure_plan(plan, physics))
         self.mode = "rest"
         self._raw: np.ndarray | None = None
         self._turn = np.array([0.0, 0.0, 0.0, 1.0])

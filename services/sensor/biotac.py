@@ -40,7 +40,7 @@ from slipguard.sensor import lti, skin
 from slipguard.sensor.params import BioTacParams
 from slipguard.sensor.thermal import Thermal
 from slipguard.sensor.vibration import VibrationSources
-from slipguard.skin_mechanics import BIOTAC_FEM_FLUID_PA, BIOTAC_FEM_FORCE_N
+from slipguard.skin_mechanics import fem_pdc_counts
 
 __all__ = ["BioTacModel", "BioTacParams", "ContactError"]
 
@@ -170,10 +170,7 @@ class BioTacModel:
             slope = self._pdc_gain / p.pdc_sat_counts
             return lambda fn: np.tanh(fn * slope) * p.pdc_sat_counts
         scale = self._pdc_gain / p.pdc_gain_counts_per_n / p.pdc_pa_per_count  # counts per Pa
-        force = np.array((0.0, *BIOTAC_FEM_FORCE_N))
-        counts = scale * np.array((0.0, *BIOTAC_FEM_FLUID_PA))
-        last = (counts[-1] - counts[-2]) / (force[-1] - force[-2])
-        return lambda fn: np.interp(fn, force, counts) + last * np.maximum(fn - force[-1], 0.0)
+        return lambda fn: fem_pdc_counts(fn, scale)
 
     # --- public API -------------------------------------------------------------------------
     @property

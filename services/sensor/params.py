@@ -14,9 +14,9 @@ import hashlib
 import json
 from dataclasses import dataclass
 
+from slipguard.constants import PDC_PA_PER_COUNT
 from slipguard.skin_mechanics import DEFAULT_PDC_LAW, PDC_LAWS
 
-PDC_PA_PER_COUNT = 36.5  # manual: Pdc 0.0365 kPa/bit
 PAC_PA_PER_COUNT = 0.37  # manual: Pac 0.37 Pa/bit
 # Pac's gain on the fluid pressure, calibrated on the Penn presses: with the manual's ratio
 # (36.5 / 0.37 = 98.6 Pac counts per Pdc count) the simulated presses answer a Pdc ramp with

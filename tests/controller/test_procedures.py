@@ -59,13 +59,69 @@ def test_a_servo_lag_scales_the_pressure_loop_by_the_frame_over_the_loop_delay(l
         base.for_servo_lag(-0.01)
 
 
-def test_a_collection_plan_takes_the_rigs_servo_lag_into_its_gains():
-    from slipguard.messages import CollectionPlan
+def test_a_collection_plan_takes_its_pressure_loop_from_the_rig():
+    """The FE rig (the default) gets the PI loop designed on its Pdc stiffness at the target;
+    the rigs of older stores keep the lag-scaled PD gains they were collected with."""
+    from slipguard.messages import LEGACY_PHYSICS, CollectionPlan, RigPhysics
+    from slipguard.skin_mechanics import fem_pdc_stiffness
 
     plan = CollectionPlan(procedure="static", target_pdc=20.0, settle_frames=15,
                           start_offset=[0.0, 0.0], rotations_deg=[0.0, 0.0])  # fmt: skip
-    assert procedure_plan(plan).gains == SurveyGains()
-    assert procedure_plan(plan, servo_lag_s=0.05).gains == SurveyGains().for_servo_lag(0.05)
+    rig = RigPhysics()
+    want = SurveyGains.designed(fem_pdc_stiffness(20.0), rig.servo_lag_s)
+    assert procedure_plan(plan, rig).gains == want and want.ti > 0
+    legacy = procedure_plan(plan, LEGACY_PHYSICS).gains
+    assert legacy == SurveyGains().for_servo_lag(LEGACY_PHYSICS.servo_lag_s) and legacy.ti == 0
+
+
+@given(st.floats(1e3, 1e7), st.floats(0.0, 0.2))
+def test_the_designed_loop_crosses_over_with_its_phase_margin(stiffness, lag):
+    """The open loop (PID, Pdc integrating the finger's travel, the servo's first-order lag and
+    the loop delay), evaluated on a frequency grid: where its gain falls through 1, its phase
+    leaves PHASE_MARGIN_DEG to -180."""
+    from slipguard.controller.survey import LOOP_DELAY_S, PHASE_MARGIN_DEG
+
+    g = SurveyGains.designed(stiffness, lag)
+    w = np.geomspace(1e-2, 1e4, 200_001)
+    s = 1j * w
+    pid = g.kp * (1 + 1 / (s * g.ti)) + g.kd * s
+    loop = pid * stiffness / s / (lag * s + 1) * np.exp(-s * LOOP_DELAY_S)
+    cross = int(np.argmax(np.abs(loop) < 1.0))
+    margin = 180.0 + np.degrees(np.angle(loop[cross]))
+    assert margin == pytest.approx(PHASE_MARGIN_DEG, abs=0.2)
+    with pytest.raises(ValueError, match="stiffness"):
+        SurveyGains.designed(0.0, lag)
+
+
+def _slide(gains: SurveyGains, lag: float, leak: float, stiffness: float, frames: int):
+    """Pdc of a finger on a flat surface (Pdc = stiffness x indentation) following the survey
+    loop through the arm's servo lag while v_des leaks `leak` m/s into the normal."""
+    from slipguard.arm.servo import ServoLag
+
+    ctl, servo = SurveyController(50.0, gains), ServoLag(lag)
+    ctl.integrate = True
+    depth, out = 50.0 / stiffness, []
+    for _ in range(frames):
+        pdc = stiffness * max(depth, 0.0)
+        v = ctl.command(pdc, DOWN, leak * DOWN)
+        depth += float(servo.step(np.r_[v, 0.0, 0.0, 0.0])[:3] @ DOWN)
+        out.append(pdc)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("leak", [-0.004, 0.004])
+def test_the_integral_learns_a_slides_leak_into_the_normal(leak):
+    """A v_des a few degrees off the surface leaks mm/s into the normal: eq. (10)'s PD loop
+    holds it only with a standing error of leak / kp (or lifts off), the designed PI loop
+    brings Pdc back to its target."""
+    lag, stiffness = 0.05, 1.07e5  # the FE BioTac at 50 counts
+    pi = _slide(SurveyGains.designed(stiffness, lag), lag, leak, stiffness, 300)
+    pd_gains = SurveyGains.designed(stiffness, lag)
+    pd = _slide(SurveyGains(pd_gains.kp, pd_gains.kd, pd_gains.max_correction), lag, leak,
+                stiffness, 300)  # fmt: skip
+    assert abs(pi[-50:] - 50.0).max() < 1.0
+    assert abs(pd[-50:] - 50.0).min() > 20.0
+    assert np.abs(np.diff(pi)).max() < 10.0  # no ringing on the way
 
 
 @given(st.floats(1.0, 500.0), st.floats(0.0, P_THRESH_COUNTS - 0.01), st.floats(0.0, 0.2))
@@ -148,3 +204,25 @@ def test_electrode_noise_out_of_contact_does_not_steer_the_approach(noise, pdc):
     x[:19] -= np.abs(noise) + 1.0  # every electrode "responds": a normal estimate exists
     v = proc.step(x, IDENTITY)
     np.testing.assert_allclose(v / np.linalg.norm(v), DOWN, atol=1e-12)
+
+
+def test_a_slide_ramps_in_over_the_integral_time_and_integrates_only_then():
+    """The approach is eq. (10)'s PD loop (an integral wound up out of contact would overshoot
+    the touch); the slide integrates, and its tangential speed ramps in over `ti`."""
+    gains = SurveyGains.designed(1e5, 0.05)
+    plan = ProcedurePlan("slip", target_pdc=50.0, survey_speed=0.04, gains=gains)
+    proc = CollectionProcedure(plan)
+    run(proc, [0.0] * plan.rest_frames + [10.0] * 30)
+    ((_, v),) = run(proc, [12.0])  # 30 frames short of the target: PD only
+    e0, e1 = 40.0, 38.0
+    assert v @ DOWN == pytest.approx(min(gains.kp * e1 + gains.kd * (e1 - e0) / FRAME_DT,
+                                         gains.max_correction), rel=1e-9)  # fmt: skip
+    run(proc, [50.0] * plan.settle_frames)
+    assert proc.phase == Phase.SURVEY
+    survey = run(proc, [50.0] * int(plan.survey_s * FRAME_HZ - 1))
+    speeds = np.array([np.linalg.norm(v - (v @ DOWN) * DOWN) for _, v in survey])
+    ramp = np.minimum(1.0, np.arange(1, len(speeds) + 1) / (gains.ti * FRAME_HZ))
+    np.testing.assert_allclose(speeds, plan.survey_speed * ramp, rtol=1e-9)
+    ((_, v),) = run(proc, [40.0])  # the integral started from zero with the slide
+    want = gains.kp * 10.0 + gains.kd * 10.0 / FRAME_DT + gains.kp * 10.0 * FRAME_DT / gains.ti
+    assert v @ DOWN == pytest.approx(min(want, gains.max_correction), rel=1e-9)

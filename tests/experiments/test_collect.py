@@ -189,7 +189,9 @@ def test_a_random_settle_moves_the_slip_onset_after_the_press():
     assert np.all((settles >= SETTLE_FRAMES) & (settles <= 60)) and np.ptp(settles) >= 10
     slope = np.polyfit(settles, lengths, 1)[0]
     assert 0.8 <= slope <= 1.2, (settles, lengths)  # a frame more of settle, one of approach
-    assert np.ptp(lengths - settles) <= 8  # the rest is the press's tail, a few frames apart
+    # The rest: the press's tail, and the slide's ramp (survey.py) to the skin's stick travel,
+    # sqrt(2 ramp travel / speed): 10-23 frames over the drawn 1-5 cm/s.
+    assert np.ptp(lengths - settles) <= 14
 
 
 def test_a_rig_without_the_simulators_truth_records_nan_and_refuses_sliding_labels():
@@ -332,3 +334,45 @@ def test_a_slip_trial_slides_for_the_configured_time():
     assert decode_stored(old, CollectConfig) == base  # an older manifest's config
     with pytest.raises(msgspec.ValidationError, match="survey_s"):
         msgspec.convert({"survey_s": SURVEY_S_MAX + 1}, CollectConfig)
+
+
+def test_the_designed_pressure_loop_keeps_more_of_a_slide_in_its_band():
+    """The electrodes' normal is degrees off the surface, so a slide leaks into the normal.
+    On the same trials of the default rig, the PI loop of survey.py keeps more survey frames
+    within +-50% of the target than eq. (10)'s lag-scaled PD loop (its gains before issue 12's
+    change; 38% against 63% of frames over a 210-trial collection)."""
+    import dataclasses
+
+    from slipguard.arm.factory import arm_core
+    from slipguard.constants import X_PDC
+    from slipguard.controller.procedures import CollectionCore, CollectionProcedure
+    from slipguard.controller.survey import SurveyGains
+    from slipguard.experiments.collect import _NoPredictor, collection_spec
+    from slipguard.sensor.factory import sensor_core
+    from slipguard.stack.runner import run_loop
+
+    config = CollectConfig(objects=["box", "tape", "cup"], target_pdc=[20.0, 50.0],
+                           procedures=["slip"], repetitions=2)  # fmt: skip
+    within = {"pi": [], "pd": []}
+    for spec in plan_trials(config, 7):
+        tspec = collection_spec(spec, 7, config)
+        for loop in within:
+            core = CollectionCore(tspec.collection, tspec.physics)
+            if loop == "pd":
+                plan = core.procedure.plan
+                old = SurveyGains().for_servo_lag(tspec.physics.servo_lag_s)
+                core.procedure = CollectionProcedure(dataclasses.replace(plan, gains=old))
+            arm = arm_core(tspec)
+            try:
+                sensor = sensor_core(tspec, sensor_seed=7)
+                trace = run_loop(arm, sensor, _NoPredictor(), core, tspec.max_frames)
+            finally:
+                arm.close()
+            pdc = np.array([f.vector()[X_PDC] for f in trace.frames])
+            pdc -= pdc[:20].mean()
+            survey = [c.seq for c in trace.commands if c.mode == "survey"]
+            within[loop].extend(np.abs(pdc[survey] - spec.target_pdc) < 0.5 * spec.target_pdc)
+    assert len(within["pi"]) > 500 and len(within["pd"]) > 500
+    assert np.mean(within["pi"]) > np.mean(within["pd"]) + 0.1, {
+        k: float(np.mean(v)) for k, v in within.items()
+    }

@@ -75,7 +75,7 @@ def test_the_core_serves_each_feature_fused(registry):
 
 def test_a_swap_falls_back_to_one_call_per_model_until_fused_again(registry):
     data, reg = registry
-    x = trial(data)[:60]
+    x = trial(data)  # the whole trial: its first frames are the rest, where both forests say 0
     stream = StreamingPredictor(served(reg))
     stream.fuse()
     before = answers(stream, x)[0]

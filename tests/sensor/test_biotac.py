@@ -12,6 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import signal
+from scipy.optimize import brentq
 from scipy.stats import spearmanr
 
 from slipguard.constants import ADC_MAX, ELECTRODE_POSITIONS_MM, PAC_HZ, PHYSICS_DT, SUBSTEPS
@@ -223,6 +224,19 @@ def test_the_fem_pdc_law_follows_the_fe_fluid_pressure_without_a_ceiling():
     assert tared[4] > BioTacParams().pdc_sat_counts  # no ceiling below the ADC's
     with pytest.raises(ValueError, match="pdc_law"):
         BioTacParams(pdc_law="linear")
+
+
+@given(st.floats(3.0, 2000.0))
+def test_the_fem_pdc_stiffness_is_the_slope_of_pdc_over_the_tips_indentation(pdc):
+    """fem_pdc_stiffness, the gain the survey loop is designed on, against a central difference
+    of the FE Pdc map over the FE tip law's force at neighbouring depths."""
+    from slipguard.skin_mechanics import BIOTAC_FEM_TIP, fem_pdc_counts, fem_pdc_stiffness
+
+    depth = float(brentq(lambda d: fem_pdc_counts(BIOTAC_FEM_TIP.force(d)) - pdc, 1e-7, 0.02))
+    h = 1e-7  # m
+    slope = (fem_pdc_counts(BIOTAC_FEM_TIP.force(depth + h))
+             - fem_pdc_counts(BIOTAC_FEM_TIP.force(depth - h))) / (2 * h)  # fmt: skip
+    assert fem_pdc_stiffness(pdc) == pytest.approx(float(slope), rel=0.02)
 
 
 def test_pdc_step_reaches_63_percent_after_the_fluid_time_constant():
