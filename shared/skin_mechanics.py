@@ -184,8 +184,9 @@ def fem_pdc_counts(fn: np.ndarray | float, counts_per_pa: float = 1 / PDC_PA_PER
 def fem_pdc_stiffness(pdc: float) -> float:
     """d Pdc / d indentation (counts per m) of the nominal FE BioTac (its tip law and its Pdc
     map) at tared Pdc `pdc`: the gain from the finger's motion along the normal to Pdc that
-    the surveying loop closes around (controller/survey.py). 66 counts/mm at 20 counts, 146 at
-    80, 230 near 170, rising as the skin bottoms out."""
+    the surveying loop closes around (controller/survey.py). 66 counts/mm at 20 counts, 147 at
+    80, 234 at the FE table's end (173 counts), beyond it the tip law's and the map's end slopes
+    (220 just past it, 511 at 1,000); below the tip law's force floor (0.01 N, 3 counts) flat."""
     pa = max(float(pdc), 0.0) * PDC_PA_PER_COUNT
     if pa <= _FEM_PA[-1]:
         fn = float(np.interp(pa, _FEM_PA, _FEM_FORCE))

@@ -9,7 +9,7 @@ SERVO_TIME_CONSTANT_S (constants.py) = 1 / 20 s sits where both ranges overlap.
 
 A trial's `physics.servo_lag_s` (World(servo_lag_s=...)) puts every command through it; the
 default rig (messages.RigPhysics) lags by SERVO_TIME_CONSTANT_S. The collection's pressure loop
-is set for it (controller/survey.py, SurveyGains.for_servo_lag, and a guarded descent): with
+is designed for it (controller/survey.py, SurveyGains.designed, and a guarded descent): with
 the FE tip (the default) every target settles; with the stiffer Hertz tip a 20-count target
 overshoots 2-3x at touch-down.
 """

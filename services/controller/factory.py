@@ -14,8 +14,8 @@ from slipguard.trials import check_scenario
 def controller_core(spec: TrialSpec, **limits: float) -> Stabilizer | CollectionCore:
     """The eq. (11) stabilizer following `spec.model`; `limits` are other StabilizerConfig
     fields (max_speed, stale_ms); the pressing limit is the arm's (max_press_force_n). A
-    "collect" spec gets its collection procedure, its pressure loop set for the rig's servo lag
-    (the arm's limits hold there too)."""
+    "collect" spec gets its collection procedure, its pressure loop designed for the rig
+    (procedures.survey_gains; the arm's limits hold there too)."""
     if check_scenario(spec).collection is not None:
         return CollectionCore(spec.collection, spec.physics)
     config = StabilizerConfig(

@@ -42,7 +42,7 @@ from slipguard.messages import (
     SlipPrediction,
 )
 from slipguard.messages import VelocityCommand as Cmd
-from slipguard.skin_mechanics import fem_pdc_stiffness
+from slipguard.skin_mechanics import BIOTAC_FEM_TIP, fem_pdc_stiffness
 from slipguard.tactile.normal import contact_normal
 
 
@@ -189,7 +189,7 @@ def survey_gains(target_pdc: float, physics: RigPhysics) -> SurveyGains:
     """The pressure loop of a collection on the rig `physics`: on the FE BioTac (its tip law
     and Pdc map, the default rig) the PI loop designed on the Pdc stiffness at the target;
     on the rigs of older stores the PD gains they were collected with, scaled for the lag."""
-    if physics.tip_law == "biotac-fem" and physics.pdc_law == "biotac-fem":
+    if physics.tip_law == BIOTAC_FEM_TIP.name and physics.pdc_law == "biotac-fem":
         return SurveyGains.designed(fem_pdc_stiffness(target_pdc), physics.servo_lag_s)
     return SurveyGains().for_servo_lag(physics.servo_lag_s)
 

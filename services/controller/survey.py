@@ -9,8 +9,12 @@ the electrodes' normal is 6-21 degrees off the true one (Wettels' weighted avera
 the BioTac's facet normals), so a v_des tangent to the estimate leaks 10-35% of its speed into
 the surface's normal. At 20 counts the skin is pressed in 0.45 mm; a proportional loop alone
 answers a 10 mm/s leak only with an error of most of its target, so it lifts off or presses in
-3x. The integral learns the leak, and v_des ramps in over the integral time so that the leak
-grows no faster than the integral learns it.
+3x. So v_des ramps in over the integral time and the loop integrates while the finger slides:
+a leak that grows as a ramp leaves a PI loop a bounded error (ramp rate / ki), a P loop a
+growing one. Measured on a 210-trial collection, the ramp does most of it (designed PD with the
+ramp: 63% of survey frames within +-50% of the target; PID with it: 65%; PID without it: 39%;
+eq. (10)'s lag-scaled PD: 38%). A leak beyond the correction's limit (5 mm/s on the 50 ms rig:
+fast slides with a large normal error) still lifts off or presses in.
 """
 
 from __future__ import annotations
@@ -21,13 +25,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from slipguard.constants import FRAME_DT
+from slipguard.constants import FRAME_DT, PDC_FLUID_TAU_S
 
 PHASE_MARGIN_DEG = 45.0  # the designed loop's phase margin at its crossover
-INTEGRAL_CORNER = 4.0  # the integral's corner this factor below the crossover (costs 14 deg)
-DERIVATIVE_S = 0.005  # Kd / Kp, s: eq. (10)'s default pair (2e-6 over 4e-4)
-# From reading a frame to its command's effect: the frame the command waits for, and half the
-# frame over which the arm holds it (a zero-order hold's delay).
+INTEGRAL_CORNER = 4.0  # the integral's corner this factor below the crossover
+DERIVATIVE_S = 0.005  # Kd / Kp, s: the ratio of eq. (10)'s default pair (2e-6 over 4e-4)
+# From reading a frame to its command's effect: the frame the command waits for on a rig whose
+# frames and commands cross the network, and half the frame over which the arm holds it (a
+# zero-order hold). The in-process simulator is quicker (~0.64 frame), so its margin is larger.
 LOOP_DELAY_S = 1.5 * FRAME_DT
 
 
@@ -36,12 +41,17 @@ def _lead(w: float) -> float:
     return math.atan(w * DERIVATIVE_S - 1.0 / INTEGRAL_CORNER)
 
 
+def _phase_lag(w: float, lag_s: float) -> float:
+    """Phase (rad) the plant loses beyond its integrator at w: the servo's first-order lag, the
+    sensor's fluid lag on Pdc (PDC_FLUID_TAU_S) and the loop delay."""
+    return math.atan(w * lag_s) + math.atan(w * PDC_FLUID_TAU_S) + w * LOOP_DELAY_S
+
+
 def crossover_rad_s(lag_s: float) -> float:
-    """The crossover (rad/s) at which the PID loop around an integrator (Pdc rises with the
-    finger's travel) behind the servo's first-order lag and the loop delay keeps
-    PHASE_MARGIN_DEG: -90 deg - atan(w lag) - w delay + the PID's lead = margin - 180 deg."""
+    """The crossover (rad/s) at which the PID loop around Pdc (it integrates the finger's travel
+    along the normal) keeps PHASE_MARGIN_DEG: -90 deg - _phase_lag + _lead = margin - 180 deg."""
     budget = math.radians(90.0 - PHASE_MARGIN_DEG)
-    return brentq(lambda w: math.atan(w * lag_s) + w * LOOP_DELAY_S - _lead(w) - budget, 1e-6, 1e6)
+    return brentq(lambda w: _phase_lag(w, lag_s) - _lead(w) - budget, 1e-6, 1e6)
 
 
 @dataclass(frozen=True)
@@ -79,13 +89,15 @@ class SurveyGains:
             raise ValueError(f"Pdc stiffness must be a positive number of counts/m: {stiffness!r}")
         lag = _checked_lag(lag_s)
         w = crossover_rad_s(lag)
-        # |kp (1 + j (w Td - 1 / (w Ti)))| x stiffness / w / |1 + j w lag| = 1 at the crossover
-        kp = w * math.hypot(1.0, w * lag) / (stiffness * math.hypot(1.0, math.tan(_lead(w))))
+        # |kp (1 + j (w Td - 1 / (w Ti)))| x stiffness / w / |1 + j w lag| / |1 + j w tau| = 1
+        lags = math.hypot(1.0, w * lag) * math.hypot(1.0, w * PDC_FLUID_TAU_S)
+        kp = w * lags / (stiffness * math.hypot(1.0, math.tan(_lead(w))))
         limit = cls().for_servo_lag(lag_s).max_correction
         return cls(kp=kp, kd=kp * DERIVATIVE_S, max_correction=limit, ti=INTEGRAL_CORNER / w)
 
 
 def _checked_lag(lag_s: float) -> float:
+    """`lag_s` as a float, or ValueError if it is not a non-negative number of seconds."""
     if not (np.isfinite(lag_s) and lag_s >= 0.0):
         raise ValueError(f"servo lag must be a non-negative number of s, got {lag_s!r}")
     return float(lag_s)

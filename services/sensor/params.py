@@ -14,7 +14,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 
-from slipguard.constants import PDC_PA_PER_COUNT
+from slipguard.constants import PDC_FLUID_TAU_S, PDC_PA_PER_COUNT
 from slipguard.skin_mechanics import DEFAULT_PDC_LAW, PDC_LAWS
 
 PAC_PA_PER_COUNT = 0.37  # manual: Pac 0.37 Pa/bit
@@ -64,7 +64,7 @@ class BioTacParams:
     pdc_law: str = DEFAULT_PDC_LAW
     pdc_pa_per_count: float = PDC_PA_PER_COUNT
     pdc_gain_spread: float = 0.08  # relative std of the gain between sensors (tuned)
-    fluid_tau_s: float = 0.030  # first-order fluid lag, "tens of ms" (docs/design.md §6)
+    fluid_tau_s: float = PDC_FLUID_TAU_S  # first-order fluid lag
     pdc_rest_range: tuple[float, float] = (776.0, 864.0)  # Penn rest levels, per sensor
     pdc_noise_counts: float = 0.3  # Penn rest std 0.0-0.6 counts (before rounding)
 

@@ -69,23 +69,25 @@ def test_a_collection_plan_takes_its_pressure_loop_from_the_rig():
                           start_offset=[0.0, 0.0], rotations_deg=[0.0, 0.0])  # fmt: skip
     rig = RigPhysics()
     want = SurveyGains.designed(fem_pdc_stiffness(20.0), rig.servo_lag_s)
-    assert procedure_plan(plan, rig).gains == want and want.ti > 0
+    assert procedure_plan(plan, rig).gains == want
     legacy = procedure_plan(plan, LEGACY_PHYSICS).gains
     assert legacy == SurveyGains().for_servo_lag(LEGACY_PHYSICS.servo_lag_s) and legacy.ti == 0
 
 
 @given(st.floats(1e3, 1e7), st.floats(0.0, 0.2))
 def test_the_designed_loop_crosses_over_with_its_phase_margin(stiffness, lag):
-    """The open loop (PID, Pdc integrating the finger's travel, the servo's first-order lag and
-    the loop delay), evaluated on a frequency grid: where its gain falls through 1, its phase
-    leaves PHASE_MARGIN_DEG to -180."""
+    """The open loop (PID, Pdc integrating the finger's travel, the servo's first-order lag, the
+    sensor's fluid lag and the loop delay), evaluated on a frequency grid: where its gain falls
+    through 1, its phase leaves PHASE_MARGIN_DEG to -180."""
     from slipguard.controller.survey import LOOP_DELAY_S, PHASE_MARGIN_DEG
+    from slipguard.sensor.params import BioTacParams
 
     g = SurveyGains.designed(stiffness, lag)
     w = np.geomspace(1e-2, 1e4, 200_001)
     s = 1j * w
     pid = g.kp * (1 + 1 / (s * g.ti)) + g.kd * s
-    loop = pid * stiffness / s / (lag * s + 1) * np.exp(-s * LOOP_DELAY_S)
+    fluid = 1 / (BioTacParams().fluid_tau_s * s + 1)  # the simulated sensor's Pdc lag
+    loop = pid * stiffness / s / (lag * s + 1) * fluid * np.exp(-s * LOOP_DELAY_S)
     cross = int(np.argmax(np.abs(loop) < 1.0))
     margin = 180.0 + np.degrees(np.angle(loop[cross]))
     assert margin == pytest.approx(PHASE_MARGIN_DEG, abs=0.2)

@@ -178,7 +178,10 @@ def test_a_random_settle_moves_the_slip_onset_after_the_press():
     spec = next(s for s in plan_trials(QUICK_COLLECT, 0) if s.procedure == "slip")
     fixed = collect_trial(spec, 0, QUICK_COLLECT)
     assert fixed.meta["settle_frames"] == SETTLE_FRAMES
-    wide = msgspec.structs.replace(QUICK_COLLECT, settle_frames_max=60)
+    # One survey speed: the slide's ramp (survey.py) reaches the skin's stick travel later at a
+    # lower speed, which would add its own spread to the onset.
+    wide = msgspec.structs.replace(QUICK_COLLECT, settle_frames_max=60, survey_speed_min=0.03,
+                                   survey_speed_max=0.03)  # fmt: skip
     settles, lengths = [], []
     for seed in range(8):
         t = collect_trial(spec, seed, wide)
@@ -189,9 +192,7 @@ def test_a_random_settle_moves_the_slip_onset_after_the_press():
     assert np.all((settles >= SETTLE_FRAMES) & (settles <= 60)) and np.ptp(settles) >= 10
     slope = np.polyfit(settles, lengths, 1)[0]
     assert 0.8 <= slope <= 1.2, (settles, lengths)  # a frame more of settle, one of approach
-    # The rest: the press's tail, and the slide's ramp (survey.py) to the skin's stick travel,
-    # sqrt(2 ramp travel / speed): 10-23 frames over the drawn 1-5 cm/s.
-    assert np.ptp(lengths - settles) <= 14
+    assert np.ptp(lengths - settles) <= 8  # the rest is the press's tail, a few frames apart
 
 
 def test_a_rig_without_the_simulators_truth_records_nan_and_refuses_sliding_labels():
@@ -250,7 +251,7 @@ def test_the_finger_comes_straight_down_and_does_not_slide_as_it_touches(physics
 
 def test_the_pressure_loop_holds_light_and_firm_targets_on_a_lagged_arm():
     """With a 50 ms servo lag the unscaled loop overshot a 20-count target 1.9x and a 150-count
-    one 2x, and settled 2 of 6 static trials at 150 (issue 12 notes); scaled for the lag and
+    one 2x, and settled 2 of 6 static trials at 150 (issue 12 notes); designed for the lag and
     with a guarded approach, it reaches each target within its band, overshooting < 1.5x."""
     from slipguard.config.files import QUICK_COLLECT
     from slipguard.constants import P_THRESH_COUNTS, X_PDC
