@@ -28,8 +28,11 @@ Every statistic is computed per trial on one class of frames and then summarised
   (§3.2), so its pre-slide frames are mostly press, where the AC-coupled Pac follows the ramp.
 - ``slide``: slip frames (label 1); for the Penn recordings the slide phase of `penn_phases`
   (signed counts, unlike the rectified BioTac-slide set).
-- ``steady_slide``: the longest run of slide frames without its first and last `STEADY_EDGE`
-  frames (the onset's pressure transient and the release), contiguous for a spectrum.
+- ``steady_slide``: the middle half of the longest run of slide frames, contiguous for a
+  spectrum. Outside it lie the onset's pressure transient and the release, and on the Penn
+  slides an event 4.0 s (3.8-4.2 s) into their ~5 s slide, where Pdc dips and the electrodes
+  spike, that holds a median 94% of the slide's 10-30 Hz Pac energy: over their whole run less
+  its first and last 0.2 s, Penn's 10-30 Hz band read 16.9 counts RMS, over the middle 4.3.
 - ``all``: every frame.
 
 A trial contributes to a statistic only when the class has at least `MIN_FRAMES` frames.
@@ -74,7 +77,7 @@ REST_WINDOW = 100  # frames of the leading rest run used for rest statistics (1 
 MIN_FRAMES = 20  # frames a class needs in a trial before that trial contributes (0.2 s)
 HOLD_MIN_RUN = 10  # consecutive non-slip contact frames that make a hold (0.1 s)
 SETTLED_FRACTION = 0.9  # a press ends where tared Pdc first reaches this share of its hold
-STEADY_EDGE = 20  # frames cut from each end of a slide for its spectrum (0.2 s)
+STEADY_SHARE = 0.5  # the middle share of a slide that its spectrum is taken over
 
 _E = slice(0, N_ELECTRODES)
 _PAC = slice(N_ELECTRODES, N_ELECTRODES + PAC_PER_FRAME)
@@ -341,12 +344,13 @@ def frame_classes(trial: Trial) -> dict[str, np.ndarray]:
     return classes
 
 
-def steady(mask: np.ndarray, edge: int = STEADY_EDGE) -> np.ndarray:
-    """The longest run of `mask` without its first and last `edge` frames (empty if shorter)."""
+def steady(mask: np.ndarray, share: float = STEADY_SHARE) -> np.ndarray:
+    """The middle `share` of the longest run of `mask` (all False if `mask` is)."""
     out = np.zeros_like(mask)
     if spans := runs(mask):
         start, stop = max(spans, key=lambda r: r[1] - r[0])
-        out[start + edge : max(stop - edge, start + edge)] = True
+        cut = int(round((stop - start) * (1.0 - share) / 2.0))
+        out[start + cut : stop - cut] = True
     return out
 
 

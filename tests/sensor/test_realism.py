@@ -174,10 +174,11 @@ def test_frame_classes() -> None:
     assert masks["contact"].sum() == HOLD + SLIDE
     assert masks["hold"].sum() == HOLD - PRESS and masks["slide"].sum() == SLIDE
     assert masks["press"].sum() == PRESS and masks["press"][REST : REST + PRESS].all()
-    edge, first_slide = rz.STEADY_EDGE, REST + HOLD
-    steady = np.flatnonzero(masks["steady_slide"])  # the slide without its onset and release
-    assert steady.tolist() == list(range(first_slide + edge, first_slide + SLIDE - edge))
-    assert not rz.steady(np.arange(50) < 2 * edge).any()  # too short for a steady part
+    quarter, first_slide = round(SLIDE * (1 - rz.STEADY_SHARE) / 2), REST + HOLD
+    steady = np.flatnonzero(masks["steady_slide"])  # the slide's middle: no onset, no release
+    assert steady.tolist() == list(range(first_slide + quarter, first_slide + SLIDE - quarter))
+    two_runs = (np.arange(100) < 10) | (np.arange(100) >= 60)  # the longer run's middle half
+    assert np.flatnonzero(rz.steady(two_runs)).tolist() == list(range(70, 90))
     short = rz.frame_classes(synthetic_trial(rest=30))
     assert short["rest"].sum() == 30  # the leading rest run only
 
