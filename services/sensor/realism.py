@@ -26,6 +26,10 @@ Every statistic is computed per trial on one class of frames and then summarised
   signals. The split is what makes the holds comparable: a Penn squeeze holds for seconds after
   a press of ~0.8 s, while a collection slip trial slides as soon as its target is reached
   (§3.2), so its pre-slide frames are mostly press, where the AC-coupled Pac follows the ramp.
+  A collection's slip trial has no hold at all: past its press its slide's speed ramps in
+  (controller/survey.py) and loads the skin tangentially while it still sticks, labelled static
+  by the skin's sliding, which no squeeze-and-hold does (those frames read 39-139 counts of Pac
+  RMS against a still hold's ~4).
 - ``slide``: slip frames (label 1); for the Penn recordings the slide phase of `penn_phases`
   (signed counts, unlike the rectified BioTac-slide set).
 - ``steady_slide``: the middle half of the longest run of slide frames, contiguous for a
@@ -340,6 +344,8 @@ def frame_classes(trial: Trial) -> dict[str, np.ndarray]:
             classes[name][phases[name]] = True
         classes["contact"] = classes["hold"] | classes["slide"]  # the squeeze, adjacent phases
     classes["press"], classes["hold"] = settle(classes["hold"], trial.tared()[:, _PDC])
+    if trial.meta.get("procedure") == "slip":  # a collection's slip trial: stick, not hold
+        classes["hold"][:] = False
     classes["steady_slide"] = steady(classes["slide"])
     return classes
 

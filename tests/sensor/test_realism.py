@@ -181,6 +181,11 @@ def test_frame_classes() -> None:
     assert np.flatnonzero(rz.steady(two_runs)).tolist() == list(range(70, 90))
     short = rz.frame_classes(synthetic_trial(rest=30))
     assert short["rest"].sum() == 30  # the leading rest run only
+    slip = synthetic_trial()
+    slip.meta["procedure"] = "slip"  # a collection's slip trial: its ramp sticks, never holds
+    slipping = rz.frame_classes(slip)
+    assert not slipping["hold"].any() and slipping["press"].sum() == PRESS
+    assert (slipping["slide"] == masks["slide"]).all()
 
 
 def test_tared_rectified_and_short_classes_are_undefined() -> None:
