@@ -185,11 +185,21 @@ class CollectionProcedure:
         return self.phase == Phase.DONE
 
 
+PD_LOOP, DESIGNED_LOOP = "pd-lag-scaled", "pid-designed"  # a collection's survey_loop
+
+
+def survey_loop(physics: RigPhysics) -> str:
+    """Which pressure loop a collection on the rig `physics` runs (survey_gains): a dataset's
+    manifest records it, so that a resume never mixes two loops' trials."""
+    fem = physics.tip_law == BIOTAC_FEM_TIP.name and physics.pdc_law == "biotac-fem"
+    return DESIGNED_LOOP if fem else PD_LOOP
+
+
 def survey_gains(target_pdc: float, physics: RigPhysics) -> SurveyGains:
     """The pressure loop of a collection on the rig `physics`: on the FE BioTac (its tip law
-    and Pdc map, the default rig) the PI loop designed on the Pdc stiffness at the target;
+    and Pdc map, the default rig) the PID loop designed on the Pdc stiffness at the target;
     on the rigs of older stores the PD gains they were collected with, scaled for the lag."""
-    if physics.tip_law == BIOTAC_FEM_TIP.name and physics.pdc_law == "biotac-fem":
+    if survey_loop(physics) == DESIGNED_LOOP:
         return SurveyGains.designed(fem_pdc_stiffness(target_pdc), physics.servo_lag_s)
     return SurveyGains().for_servo_lag(physics.servo_lag_s)
 

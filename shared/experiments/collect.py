@@ -37,7 +37,7 @@ from slipguard.constants import (
     X_TAC,
     X_TDC,
 )
-from slipguard.controller.procedures import ProcedurePlan
+from slipguard.controller.procedures import PD_LOOP, ProcedurePlan, survey_loop
 from slipguard.data.dataset import (
     FORMAT_VERSION,
     DatasetError,
@@ -328,7 +328,8 @@ def summarize(entries: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _check_resumable(manifest: dict[str, Any], seed: int, config: CollectConfig) -> None:
     """The stored config is read as a CollectConfig (messages.decode_stored: a key added since
-    resumes at its default; a dataset collected before `physics` existed ran on LEGACY_PHYSICS)."""
+    resumes at its default; a dataset collected before `physics` existed ran on LEGACY_PHYSICS),
+    and the survey loop must be the one this version runs on the rig (procedures.survey_loop)."""
     try:
         same = decode_stored(manifest["config"], CollectConfig) == config
     except msgspec.ValidationError:
@@ -338,6 +339,11 @@ def _check_resumable(manifest: dict[str, Any], seed: int, config: CollectConfig)
             f"the directory holds a dataset of seed {manifest['seed']} with another config; "
             "use another --out or the same seed and config to resume"
         )
+    stored = manifest.get("survey_loop", PD_LOOP)  # what every dataset before the key ran
+    if stored != survey_loop(config.physics):
+        raise DatasetError(f"the directory holds a dataset collected with the {stored} survey "
+                           f"loop, this version runs the {survey_loop(config.physics)} one on "
+                           "its rig; use another --out")  # fmt: skip
 
 
 def dataset_physics(root: Path) -> RigPhysics:
@@ -375,6 +381,7 @@ def collect(
         "source": "sim" if driver is None else "stack",
         "seed": seed,
         "config": msgspec.to_builtins(config),
+        "survey_loop": survey_loop(config.physics),
         "complete": False,
         "trials": list(done.values()),
     }
