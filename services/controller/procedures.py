@@ -185,7 +185,9 @@ class CollectionProcedure:
         return self.phase == Phase.DONE
 
 
-PD_LOOP, DESIGNED_LOOP = "pd-lag-scaled", "pid-designed"  # a collection's survey_loop
+# A collection's survey_loop (its manifest's): bump DESIGNED_LOOP's number whenever the
+# designed loop (survey.py) or its ramp changes what a trial does.
+PD_LOOP, DESIGNED_LOOP = "pd-lag-scaled", "pid-designed-2"
 
 
 def survey_loop(physics: RigPhysics) -> str:

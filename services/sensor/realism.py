@@ -37,6 +37,7 @@ Every statistic is computed per trial on one class of frames and then summarised
   slides an event 4.0 s (3.8-4.2 s) into their ~5 s slide, where Pdc dips and the electrodes
   spike, that holds a median 94% of the slide's 10-30 Hz Pac energy: over their whole run less
   its first and last 0.2 s, Penn's 10-30 Hz band read 16.9 counts RMS, over the middle 4.3.
+  The Penn slides last 4.8-5.1 s, so their middle half ends 0.0-0.2 s before that event.
 - ``all``: every frame.
 
 A trial contributes to a statistic only when the class has at least `MIN_FRAMES` frames.
@@ -355,7 +356,7 @@ def steady(mask: np.ndarray, share: float = STEADY_SHARE) -> np.ndarray:
     out = np.zeros_like(mask)
     if spans := runs(mask):
         start, stop = max(spans, key=lambda r: r[1] - r[0])
-        cut = int(round((stop - start) * (1.0 - share) / 2.0))
+        cut = math.ceil((stop - start) * (1.0 - share) / 2.0)  # never more than the share
         out[start + cut : stop - cut] = True
     return out
 

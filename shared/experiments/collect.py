@@ -329,7 +329,8 @@ def summarize(entries: list[dict[str, Any]]) -> dict[str, Any]:
 def _check_resumable(manifest: dict[str, Any], seed: int, config: CollectConfig) -> None:
     """The stored config is read as a CollectConfig (messages.decode_stored: a key added since
     resumes at its default; a dataset collected before `physics` existed ran on LEGACY_PHYSICS),
-    and the survey loop must be the one this version runs on the rig (procedures.survey_loop)."""
+    and an unfinished one must have run the survey loop this version runs on the rig
+    (procedures.survey_loop): a finished one mixes nothing and is read as it is."""
     try:
         same = decode_stored(manifest["config"], CollectConfig) == config
     except msgspec.ValidationError:
@@ -340,10 +341,11 @@ def _check_resumable(manifest: dict[str, Any], seed: int, config: CollectConfig)
             "use another --out or the same seed and config to resume"
         )
     stored = manifest.get("survey_loop", PD_LOOP)  # what every dataset before the key ran
-    if stored != survey_loop(config.physics):
-        raise DatasetError(f"the directory holds a dataset collected with the {stored} survey "
-                           f"loop, this version runs the {survey_loop(config.physics)} one on "
-                           "its rig; use another --out")  # fmt: skip
+    if not manifest.get("complete") and stored != survey_loop(config.physics):
+        raise DatasetError(f"the directory holds an unfinished dataset collected with the "
+                           f"{stored} survey loop, this version runs the "
+                           f"{survey_loop(config.physics)} one on its rig: finish it with the "
+                           "version that started it, or use another --out")  # fmt: skip
 
 
 def dataset_physics(root: Path) -> RigPhysics:

@@ -126,22 +126,29 @@ def test_a_dataset_recorded_before_its_sensor_was_named_does_not_resume(tmp_path
 
 @pytest.mark.parametrize("physics", [RigPhysics(), HERTZ_NO_LAG], ids=["fem", "legacy"])
 def test_a_dataset_of_another_survey_loop_does_not_resume(tmp_path, physics):
-    """A manifest without `survey_loop` ran eq. (10)'s PD loop: on the FE rig, which now runs
-    the designed loop, it does not resume (it would mix two loops' trials); on a legacy rig,
-    which still runs the PD loop, it does."""
+    """A manifest without `survey_loop` ran eq. (10)'s PD loop: unfinished on the FE rig, which
+    now runs the designed loop, it does not resume (it would mix two loops' trials), nor does
+    one naming another loop; on a legacy rig, which still runs the PD loop, it does. A finished
+    dataset mixes nothing and is read whatever its loop."""
     from slipguard.data.dataset import DatasetError
 
     one = msgspec.structs.replace(SMALL, objects=["box"], repetitions=1, procedures=["static"],
                                   physics=physics)  # fmt: skip
     collect(tmp_path, seed=7, config=one, workers=1, progress=False)
     manifest = json.loads((tmp_path / "manifest.json").read_text())
-    del manifest["survey_loop"]  # as written before the key
-    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
-    if physics == HERTZ_NO_LAG:
+    assert manifest["survey_loop"] in ("pd-lag-scaled", "pid-designed-2")
+    for stored in (None, "pid-designed-1"):
+        written = {k: v for k, v in manifest.items() if k != "survey_loop"}
+        if stored:
+            written["survey_loop"] = stored
+        (tmp_path / "manifest.json").write_text(json.dumps({**written, "complete": True}))
         assert collect(tmp_path, seed=7, config=one, workers=1, progress=False)["complete"]
-    else:
-        with pytest.raises(DatasetError, match="pd-lag-scaled survey loop"):
-            collect(tmp_path, seed=7, config=one, workers=1, progress=False)
+        (tmp_path / "manifest.json").write_text(json.dumps({**written, "complete": False}))
+        if physics == HERTZ_NO_LAG and stored is None:
+            assert collect(tmp_path, seed=7, config=one, workers=1, progress=False)["complete"]
+        else:
+            with pytest.raises(DatasetError, match=f"{stored or 'pd-lag-scaled'} survey loop"):
+                collect(tmp_path, seed=7, config=one, workers=1, progress=False)
 
 
 def run_cli(*args):

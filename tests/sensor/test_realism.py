@@ -174,11 +174,14 @@ def test_frame_classes() -> None:
     assert masks["contact"].sum() == HOLD + SLIDE
     assert masks["hold"].sum() == HOLD - PRESS and masks["slide"].sum() == SLIDE
     assert masks["press"].sum() == PRESS and masks["press"][REST : REST + PRESS].all()
-    quarter, first_slide = round(SLIDE * (1 - rz.STEADY_SHARE) / 2), REST + HOLD
+    quarter, first_slide = 23, REST + HOLD  # a quarter of the 90-frame slide, rounded up
     steady = np.flatnonzero(masks["steady_slide"])  # the slide's middle: no onset, no release
     assert steady.tolist() == list(range(first_slide + quarter, first_slide + SLIDE - quarter))
     two_runs = (np.arange(100) < 10) | (np.arange(100) >= 60)  # the longer run's middle half
     assert np.flatnonzero(rz.steady(two_runs)).tolist() == list(range(70, 90))
+    odd = np.arange(100) >= 10  # 90 frames: 22.5 from each end rounds up, 44 kept, not 46
+    assert np.flatnonzero(rz.steady(odd)).tolist() == list(range(33, 77))
+    assert not rz.steady(np.zeros(30, dtype=bool)).any()
     short = rz.frame_classes(synthetic_trial(rest=30))
     assert short["rest"].sum() == 30  # the leading rest run only
     slip = synthetic_trial()
