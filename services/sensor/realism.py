@@ -75,7 +75,12 @@ from slipguard.constants import (
 from slipguard.data.dataset import Trial
 from slipguard.errors import UserError
 from slipguard.markdown import md_table
-from slipguard.skin_mechanics import BIOTAC_FEM_DEPTH_MM, BIOTAC_FEM_FORCE_N, TIP_LAWS
+from slipguard.skin_mechanics import (
+    BIOTAC_FEM_DEPTH_MM,
+    BIOTAC_FEM_FORCE_N,
+    DEFAULT_TIP_LAW,
+    TIP_LAWS,
+)
 from slipguard.tactile.labels import displacement_per_frame
 
 REST_WINDOW = 100  # frames of the leading rest run used for rest statistics (1 s)
@@ -1001,11 +1006,11 @@ def tip_law_section(out: Path) -> str:
                TIP_LAWS.values())] for fn in (0.5, 1.0, 3.0, 5.0, 10.0)]  # fmt: skip
     return "\n".join([
         "## The fingertip's force-indentation law (the arm)\n",
-        "The rig's tip is Hertz on the skin modulus of NVlabs' FE BioTac (`hertz`, the "
-        "default); `[physics] tip_law = \"biotac-fem\"` follows the points of a COMSOL "
-        "BioTac SP model (bsadr/biotac, a flat indenter, fluid layer included). The two "
-        "sources disagree by "
-        "6-9x in force at the same depth; neither is checked here against a measured sensor.\n",
+        f"The rig's tip (`{DEFAULT_TIP_LAW}`, the default) follows the points of a COMSOL "
+        "BioTac SP model (bsadr/biotac, a flat indenter, fluid layer included); "
+        "`[physics] tip_law = \"hertz\"` is Hertz on the skin modulus of NVlabs' FE BioTac, "
+        "the rig of older stores. The two sources disagree by 6-9x in force at the same "
+        "depth; neither is checked here against a measured sensor.\n",
         md_table(["depth (mm)", "FE source (N)", *(f"{n} (N)" for n in TIP_LAWS)], rows),
         "",
         md_table(["force (N)", *(f"{n} depth (mm)" for n in TIP_LAWS)], depths),

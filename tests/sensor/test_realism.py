@@ -499,3 +499,12 @@ def test_simulated_presses_answer_a_ramp_as_the_penn_presses_do(real) -> None:
     assert sim[gain]["n_trials"] == 2 and penn[gain]["n_trials"] >= 50
     assert penn[gain]["min"] <= sim[gain]["median"] <= penn[gain]["max"]
     assert penn[gain]["max"] < 0  # Pac falls while Pdc rises, on the real sensor too
+
+
+def test_the_tip_law_section_names_the_rigs_default_law(tmp_path) -> None:
+    """The report said the default tip was Hertz long after the FE tip became the rig's."""
+    from slipguard.messages import RigPhysics
+
+    text = rz.tip_law_section(tmp_path)
+    assert f"(`{RigPhysics().tip_law}`, the default)" in text
+    assert (tmp_path / "tip_law.png").stat().st_size > 0
