@@ -66,6 +66,7 @@ if TYPE_CHECKING:
     from slipguard.stack.driver import StackDriver
 
 MAX_TRIAL_S = 8.0  # hard cap on a trial's length with the default slide (SURVEY_S)
+SURVEY_BAND = 0.5  # a survey frame within this share of the target counts as held
 
 
 @dataclass(frozen=True)
@@ -236,7 +237,19 @@ def recorded_trial(
         **truth,
     )
     trial.label = trial_labels(trial, config.labels)
+    trial.meta.update(survey_contact(trial, [c.mode == "survey" for c in trace.commands]))
     return trial
+
+
+def survey_contact(trial: Trial, survey: list[bool]) -> dict[str, int]:
+    """How the pressure loop held the survey (the slide, or a static trial's hold): its frames
+    within +-SURVEY_BAND of the target tared Pdc, and its frames out of contact."""
+    pdc = trial.tared()[np.asarray(survey, dtype=bool), X_PDC]
+    target = float(trial.meta["target_pdc"])
+    return {
+        "survey_in_band": int(np.sum(np.abs(pdc - target) < SURVEY_BAND * target)),
+        "survey_no_contact": int(np.sum(pdc < trial.meta["thresholds"]["p_thresh"])),
+    }
 
 
 def _by_seq(messages: list, n: int, what: str) -> list:
@@ -302,17 +315,20 @@ def _written(spec: CollectionTrial, trial: Trial, out: str) -> dict[str, Any]:
         "n_frames": trial.n_frames,
         "reached_target": trial.meta["reached_target"],
         "labels": label_agreement(trial),
+        "survey": {key: trial.meta[f"survey_{key}"] for key in ("frames", "in_band", "no_contact")},
     }
 
 
 def summarize(entries: list[dict[str, Any]]) -> dict[str, Any]:
-    """Label counts per scheme and the stored labels' disagreement with sliding, per procedure."""
+    """Label counts per scheme, the stored labels' disagreement with sliding, and how the
+    pressure loop held the surveys (survey_contact), per procedure."""
     out: dict[str, Any] = {}
     for procedure in sorted({e["procedure"] for e in entries}):
         chosen = [e for e in entries if e["procedure"] == procedure]
-        total = Counter()
+        total, survey = Counter(), Counter()
         for e in chosen:
             total.update(e["labels"])
+            survey.update(e.get("survey", {}))  # absent from trials written before it
         contact = max(total["contact"], 1)
         out[procedure] = {
             "trials": len(chosen),
@@ -322,6 +338,7 @@ def summarize(entries: list[dict[str, Any]]) -> dict[str, Any]:
             "disagreement": round(
                 (total["slip_not_sliding"] + total["static_but_sliding"]) / contact, 4
             ),
+            **{f"survey_{key}": survey[key] for key in ("frames", "in_band", "no_contact")},
         }
     return out
 

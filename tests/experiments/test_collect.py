@@ -404,3 +404,25 @@ def test_the_designed_pressure_loop_keeps_more_of_a_slide_in_its_band():
     assert np.mean(within["pi"]) > np.mean(within["pd"]) + 0.1, {
         k: float(np.mean(v)) for k, v in within.items()
     }
+
+
+def test_the_summary_says_how_the_pressure_loop_held_the_surveys(dataset):
+    """Each trial counts its survey frames within +-50% of the target and out of contact; the
+    summary adds them up per procedure and the table gives the shares. A static hold, where the
+    arm stands still at its target, stays within the band."""
+    from slipguard.data.summary import summary_table
+
+    manifest = json.loads((dataset / "manifest.json").read_text())
+    for procedure in ("slip", "static"):
+        entries = [e for e in manifest["trials"] if e["procedure"] == procedure]
+        s = manifest["summary"][procedure]
+        for key in ("frames", "in_band", "no_contact"):
+            assert s[f"survey_{key}"] == sum(e["survey"][key] for e in entries)
+        assert s["survey_in_band"] + s["survey_no_contact"] <= s["survey_frames"]
+        assert s["survey_frames"] > 0
+    static = manifest["summary"]["static"]
+    assert static["survey_in_band"] / static["survey_frames"] > 0.9
+    assert static["survey_no_contact"] == 0
+    table = summary_table(manifest)
+    share = 100 * static["survey_in_band"] / static["survey_frames"]
+    assert f"| {share:.0f}% | 0% |" in table
