@@ -237,7 +237,8 @@ def recorded_trial(
         **truth,
     )
     trial.label = trial_labels(trial, config.labels)
-    trial.meta.update(survey_contact(trial, [c.mode == "survey" for c in trace.commands]))
+    modes = {c.seq: c.mode for c in trace.commands}  # by frame, as the frames are matched
+    trial.meta.update(survey_contact(trial, [modes.get(k) == "survey" for k in range(n)]))
     return trial
 
 

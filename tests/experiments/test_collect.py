@@ -426,3 +426,22 @@ def test_the_summary_says_how_the_pressure_loop_held_the_surveys(dataset):
     table = summary_table(manifest)
     share = 100 * static["survey_in_band"] / static["survey_frames"]
     assert f"| {share:.0f}% | 0% |" in table
+
+
+def test_survey_contact_counts_the_survey_frames_by_their_tared_pdc(dataset):
+    """survey_contact against a hand count on a stored trial's tared Pdc with a chosen mask."""
+    from slipguard.constants import X_PDC
+    from slipguard.experiments.collect import survey_contact
+
+    trial = next(t for t in load_dataset(dataset) if t.meta["procedure"] == "slip")
+    pdc = trial.tared()[:, X_PDC]
+    survey = np.ones(trial.n_frames, dtype=bool)
+    survey[::3] = False  # every frame but each third: the rest (out of contact) and the slide
+    target, p_thresh = trial.meta["target_pdc"], trial.meta["thresholds"]["p_thresh"]
+    want_in = sum(abs(p - target) < 0.5 * target for p in pdc[survey])
+    want_out = sum(p < p_thresh for p in pdc[survey])
+    assert survey_contact(trial, survey.tolist()) == {
+        "survey_in_band": want_in,
+        "survey_no_contact": want_out,
+    }
+    assert want_out > 0 and want_in > 0  # the mask spans both
