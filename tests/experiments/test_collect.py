@@ -438,10 +438,15 @@ def test_survey_contact_counts_the_survey_frames_by_their_tared_pdc(dataset):
     survey = np.ones(trial.n_frames, dtype=bool)
     survey[::3] = False  # every frame but each third: the rest (out of contact) and the slide
     target, p_thresh = trial.meta["target_pdc"], trial.meta["thresholds"]["p_thresh"]
-    want_in = sum(abs(p - target) < 0.5 * target for p in pdc[survey])
+    want_in = sum(abs(p - target) < 0.5 * target and p >= p_thresh for p in pdc[survey])
     want_out = sum(p < p_thresh for p in pdc[survey])
     assert survey_contact(trial, survey.tolist()) == {
         "survey_in_band": want_in,
         "survey_no_contact": want_out,
     }
     assert want_out > 0 and want_in > 0  # the mask spans both
+    trial.meta = dict(trial.meta, target_pdc=10.0)  # a band (5-15) reaching below contact (8)
+    between = sum(5.0 < p < p_thresh for p in pdc[survey])  # in the band, out of contact
+    light = sum(abs(p - 10.0) < 5.0 for p in pdc[survey]) - between
+    assert between > 0  # the approach and the retreat pass through 5-8 counts
+    assert survey_contact(trial, survey.tolist())["survey_in_band"] == light
