@@ -23,6 +23,8 @@ X_ELECTRODES = slice(0, N_ELECTRODES)
 X_PAC = slice(N_ELECTRODES, N_ELECTRODES + PAC_PER_FRAME)
 X_PDC = N_ELECTRODES + PAC_PER_FRAME
 X_TDC, X_TAC = X_PDC + 1, X_PDC + 2
+PDC_PA_PER_COUNT = 36.5  # BioTac manual: Pdc 0.0365 kPa/bit
+PDC_FLUID_TAU_S = 0.030  # Pdc's first-order fluid lag, "tens of ms" (docs/design.md §6)
 
 # Electrode positions (mm) and outward normals in the sensor frame: +x toward the tip, pad on
 # -z (balakumar-s/biotac_force_net, TAMS Gazebo plugin; docs/design.md §6).
@@ -79,8 +81,6 @@ TIP_CYLINDER_M = 0.012  # cylindrical part of the capsule; tip cap centre at x =
 
 # --- Learning problem (eq. 1, §3.3, §4.4) -------------------------------------------------
 HORIZONS_FRAMES = (0, 5, 10, 15, 20)  # tau_f; 0 is detection
-PDC_PA_PER_COUNT = 36.5  # BioTac manual: Pdc 0.0365 kPa/bit
-PDC_FLUID_TAU_S = 0.030  # Pdc's first-order fluid lag, "tens of ms" (docs/design.md §6)
 P_THRESH_COUNTS = 8.0  # contact threshold on tared Pdc (original code)
 DQ_THRESH_M = 5e-5  # end-effector displacement per frame above which a contact frame is slip
 # The arm never presses harder than this (N): about twice the heaviest object's hold force (the

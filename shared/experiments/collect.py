@@ -207,7 +207,6 @@ def recorded_trial(
         "rotations_deg": list(plan.rotations_deg),
         "settle_frames": plan.settle_frames,
         "reached_target": any(c.mode == "survey" for c in trace.commands),
-        "survey_frames": sum(c.mode == "survey" for c in trace.commands),
     }
     truth = {}
     if contacts is not None:
@@ -243,13 +242,14 @@ def recorded_trial(
 
 
 def survey_contact(trial: Trial, survey: list[bool]) -> dict[str, int]:
-    """How the pressure loop held the survey (the slide, or a static trial's hold): its frames
-    in contact within +-SURVEY_BAND of the target tared Pdc, and its frames out of contact (the
-    two apart even where the band reaches below the contact threshold, a target under 16)."""
+    """How the pressure loop held the survey (the slide, or a static trial's hold): its frames,
+    those in contact within +-SURVEY_BAND of the target tared Pdc, and those out of contact
+    (the two apart even where the band reaches below the contact threshold, a target under 16)."""
     pdc = trial.tared()[np.asarray(survey, dtype=bool), X_PDC]
     target = float(trial.meta["target_pdc"])
     touching = pdc >= trial.meta["thresholds"]["p_thresh"]
     return {
+        "survey_frames": len(pdc),
         "survey_in_band": int(np.sum(touching & (np.abs(pdc - target) < SURVEY_BAND * target))),
         "survey_no_contact": int(np.sum(~touching)),
     }

@@ -65,13 +65,19 @@ def test_a_collection_plan_takes_its_pressure_loop_from_the_rig():
     from slipguard.messages import LEGACY_PHYSICS, CollectionPlan, RigPhysics
     from slipguard.skin_mechanics import fem_pdc_stiffness
 
-    plan = CollectionPlan(procedure="static", target_pdc=20.0, settle_frames=15,
-                          start_offset=[0.0, 0.0], rotations_deg=[0.0, 0.0])  # fmt: skip
-    rig = RigPhysics()
-    want = SurveyGains.designed(fem_pdc_stiffness(20.0), rig.servo_lag_s)
-    assert procedure_plan(plan, rig).gains == want
-    legacy = procedure_plan(plan, LEGACY_PHYSICS).gains
-    assert legacy == SurveyGains().for_servo_lag(LEGACY_PHYSICS.servo_lag_s) and legacy.ti == 0
+    def gains(target: float, rig: RigPhysics) -> SurveyGains:
+        plan = CollectionPlan(procedure="static", target_pdc=target, settle_frames=15,
+                              start_offset=[0.0, 0.0], rotations_deg=[0.0, 0.0])  # fmt: skip
+        return procedure_plan(plan, rig).gains
+
+    light, firm = gains(20.0, RigPhysics()), gains(80.0, RigPhysics())
+    assert light.ti == firm.ti > 0  # the slide integrates, at one crossover
+    # the same loop gain on the skin's stiffer stretch: kp falls as the stiffness rises
+    ratio = fem_pdc_stiffness(80.0) / fem_pdc_stiffness(20.0)
+    assert light.kp / firm.kp == pytest.approx(ratio, rel=1e-9) and ratio > 2
+    legacy = gains(20.0, LEGACY_PHYSICS)
+    assert legacy == gains(80.0, LEGACY_PHYSICS) and legacy.ti == 0  # one PD loop for all
+    assert legacy.kp == pytest.approx(4e-4 * FRAME_DT / (FRAME_DT + LEGACY_PHYSICS.servo_lag_s))
 
 
 @given(st.floats(1e3, 1e7), st.floats(0.0, 0.2))

@@ -441,6 +441,7 @@ def test_survey_contact_counts_the_survey_frames_by_their_tared_pdc(dataset):
     want_in = sum(abs(p - target) < 0.5 * target and p >= p_thresh for p in pdc[survey])
     want_out = sum(p < p_thresh for p in pdc[survey])
     assert survey_contact(trial, survey.tolist()) == {
+        "survey_frames": int(survey.sum()),
         "survey_in_band": want_in,
         "survey_no_contact": want_out,
     }
