@@ -6,7 +6,8 @@ docs/design.md §6 (the relations live in skin.py, vibration.py, thermal.py). Pe
   first-order fluid lag; read at its word slot (substep 19) of the frame.
 - Pac (22 samples, 2.2 kHz): the same lagged pressure at the Pac gain, plus the skin resonance
   excited by impacts, slip onsets, rubbing, stick-slip and incipient-slip micro-vibration, plus
-  texture and motor tones and rest vibration, through the 10-1040 Hz AC coupling; plus noise.
+  texture and motor tones, rest vibration and the arm-object wobble while sliding, through the
+  10-1040 Hz AC coupling; plus noise.
 - Electrodes: Hertz footprint shifted by the skin's shear (ContactState.skin_shear, the arm's
   skin state; inferred from the tangential force when absent), ballooning with fluid
   pressure, impedance to counts; electrode i is read at substep i (SynTouch frame order:
@@ -48,9 +49,10 @@ K = SUBSTEPS
 NE = N_ELECTRODES
 PDC_SLOT = NE  # the Pdc word follows E19 in the frame (SynTouch biotac.h order)
 # Normal draws per frame, laid out so that the tail adds onto the output vector: resonance,
-# rest vibration, texture jitter (K each), then E (19), Pac (22), Pdc, Tdc, Tac noise, and the
-# ambient random walk.
-_N_DRAWS = 3 * K + NE + K + 3 + 1
+# rest vibration, texture jitter, wobble (K each), then E (19), Pac (22), Pdc, Tdc, Tac noise,
+# and the ambient random walk.
+_TAIL = 4 * K
+_N_DRAWS = _TAIL + NE + K + 3 + 1
 _VECTORS = ("tangential_force", "point", "normal", "slip_velocity")
 _SCALARS = ("normal_force", "motor_speed")
 _ONES3 = np.ones(3)
@@ -131,7 +133,8 @@ class BioTacModel:
         self._rest_scalars = np.array([self._pdc_rest, self._tdc_rest, self._tac_centre])
 
     def _build_filters(self) -> None:
-        """Fluid lag (Pdc path); Pac = AC coupling of (direct + resonance + rest vibration)."""
+        """Fluid lag (Pdc path); Pac = AC coupling of (direct + resonance + rest vibration +
+        sliding wobble)."""
         p = self.p
         fluid = np.exp(-PHYSICS_DT / p.fluid_tau_s)
         self._stage1 = lti.Lifted(lti.from_ba([1.0 - fluid], [1.0, -fluid]), K)  # Pdc path
@@ -140,7 +143,9 @@ class BioTacModel:
         resonance = lti.from_ba(_unit_gain(b, a), a)
         b, a = signal.butter(2, p.pac_coloured_hz, fs=PAC_HZ)
         rest = lti.from_ba(_unit_gain(b, a) * (p.pac_coloured_counts * self._pac_coloured), a)
-        self._stage2 = lti.Lifted(lti.sum_into(ac, [lti.gain(), resonance, rest]), K)
+        b, a = signal.butter(2, p.slide_wobble_hz, fs=PAC_HZ)
+        wobble = lti.from_ba(_unit_gain(b, a), a)
+        self._stage2 = lti.Lifted(lti.sum_into(ac, [lti.gain(), resonance, rest, wobble]), K)
         self._x1 = self._stage1.zero_state()
         self._x2 = self._stage2.zero_state()
 
@@ -155,11 +160,11 @@ class BioTacModel:
         self._out_offset = self.rest_levels  # rest levels of everything but the electrodes
         self._out_offset[:NE] = 0.0
         self._noise_scale = np.concatenate([
-            np.ones(2 * K), np.full(K, p.texture_phase_jitter),
+            np.ones(2 * K), np.full(K, p.texture_phase_jitter), np.ones(K),
             np.full(NE, p.electrode_noise_counts), np.full(K, self._pac_white),
             [p.pdc_noise_counts, p.tdc_noise_counts, p.tac_noise_counts, 1.0],
         ])  # fmt: skip
-        self._stage2_in = np.zeros((3, K))  # rows: direct pressure, resonance input, rest
+        self._stage2_in = np.zeros((4, K))  # rows: direct pressure, resonance, rest, wobble
         self._out = np.empty(FEATURE_SIZE)
 
     def _pdc_law(self):
@@ -193,7 +198,7 @@ class BioTacModel:
         static = self._pdc_map(fn)  # fluid pressure, tared Pdc counts
         lagged, self._x1 = self._stage1.run(self._x1, static)
         p_fluid = lagged[0]  # Pdc counts above rest, after the fluid lag
-        s2 = self._stage2_in  # rows: direct pressure, resonance input, rest vibration
+        s2 = self._stage2_in  # rows: direct pressure, resonance input, rest vibration, wobble
         s2[0] = p_fluid * self._pac_gain
         s2[2] = noise[K : 2 * K]
         if touching:
@@ -201,6 +206,7 @@ class BioTacModel:
                                          noise, uni)  # fmt: skip
         else:
             s2[1] = self._vib.release()
+            s2[3] = 0.0
             closure = p_fluid[:NE] * self._balloon_rest
             temps = self._thermal.step(0.0, 0.0, 0.0, 0.0, noise[-1])
         if motor.any():  # arm moving (at rest there is no motor vibration)
@@ -212,7 +218,7 @@ class BioTacModel:
         out[NE : NE + K] = pac[0]
         out[NE + K :] = (p_fluid[PDC_SLOT], *temps)
         out += self._out_offset
-        out += noise[3 * K : -1]
+        out += noise[_TAIL:-1]
         return self._message(contact, out)
 
     def _touch(self, fn: np.ndarray, ft: np.ndarray, point: np.ndarray, normal: np.ndarray,
@@ -229,6 +235,7 @@ class BioTacModel:
         )
         s2[1] = vib.excitation(fn, speed, noise_env, mu, noise[:K], uni)
         s2[0] += vib.texture(speed, wavelength, tex_env, noise[2 * K : 3 * K])
+        s2[3] = vib.wobble(float(p_fluid.sum()) / K, mean_speed, noise[3 * K : _TAIL])
         a = skin.hertz_radius(fn)
         e_fn = fn[:NE]  # electrode i is read at substep i
         shift = skin.shear_shift(ft[:NE], e_fn, mu) if shear is None else shear[:NE]

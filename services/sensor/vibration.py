@@ -1,8 +1,9 @@
 """Sources of the Pac vibration at 2.2 kHz, from the contact state only (docs/design.md §6).
 
-Two kinds of output: excitations of the skin/fluid resonance (impacts dFn/dt, slip onsets,
+Three kinds of output: excitations of the skin/fluid resonance (impacts dFn/dt, slip onsets,
 stick-slip releases, rubbing while sliding, incipient-slip micro-vibration of the Cattaneo-Mindlin
-annulus) and direct pressure tones (texture at f = speed / wavelength, motor harmonics).
+annulus), direct pressure tones (texture at f = speed / wavelength, motor harmonics), and the
+input of the arm-object system's low-frequency pressure fluctuation while sliding (the wobble).
 
 Carriers are per substep (impacts, onsets, stick-slip events, noise, tone phases). Amplitude
 envelopes follow the mechanics, which is slow next to 2.2 kHz: they are computed from the
@@ -44,6 +45,7 @@ class VibrationSources:
         self.ft_mean_prev = (0.0, 0.0, 0.0)
         self.noise_env = 0.0  # previous frame's envelopes (counts)
         self.tex_env = 0.0
+        self.wobble_env = 0.0
         self.tex_phase = 0.0
         self.motor_phase = 0.0
 
@@ -73,6 +75,18 @@ class VibrationSources:
         alias = min(speed / wavelength / _ALIAS_HZ, 100.0) ** 8
         return math.hypot(micro, rub), tex / (1.0 + alias)
 
+    def wobble(self, pdc: float, speed: float, z: np.ndarray) -> np.ndarray:
+        """Input (K,) of the wobble's low-pass: white noise `z` (K,) at the frame's level, which
+        follows the mean tared Pdc `pdc` while the skin slides at mean `speed` (m/s) and is
+        ramped across the frame from the previous one's."""
+        p = self.p
+        moving = speed / (speed + p.texture_speed_onset)
+        load = max(pdc, 0.0) / p.slide_wobble_pdc_ref
+        env = p.slide_wobble_counts * load**p.slide_wobble_pdc_exp * moving
+        out = (self.wobble_env + (env - self.wobble_env) * _RAMP) * z
+        self.wobble_env = env
+        return out
+
     def excitation(self, fn: np.ndarray, speed: np.ndarray, noise_env: float, mu: float,
                    z: np.ndarray, u: np.ndarray) -> np.ndarray:  # fmt: skip
         """Input of the skin resonance (K,): impacts, slip onsets, stick-slip, broadband noise.
@@ -100,7 +114,7 @@ class VibrationSources:
         """Excitation of a frame without contact: only the release step of Fn can remain."""
         out = np.zeros(SUBSTEPS)
         out[0] = -self.p.impact_gain_counts_per_n * self.fn_prev
-        self.fn_prev = self.speed_prev = self.noise_env = self.tex_env = 0.0
+        self.fn_prev = self.speed_prev = self.noise_env = self.tex_env = self.wobble_env = 0.0
         self.ft_mean_prev = (0.0, 0.0, 0.0)
         return out
 

@@ -324,7 +324,8 @@ def test_pac_sliding_exceeds_static_contact_which_is_near_rest():
     mu = CORK.friction
     sliding = median_std([contact(i, fn=1.0, ft=(-mu, 0, 0), v=(0.02, 0, 0)) for i in range(220)])
     assert 0.85 * at_rest < static < 1.5 * at_rest
-    assert sliding > 2.0 * static and 5.0 < sliding < 20.0  # Penn slides ~6-12, slide set ~20
+    # Penn: a slide's frame std 4.9 [3.6, 7.8] against its hold's 2.7 [2.2, 3.5] (1.8x)
+    assert sliding > 1.5 * static and 4.0 < sliding < 20.0
 
 
 @pytest.mark.parametrize(("speed", "wavelength"), [(0.02, 5e-4), (0.03, 2e-4)])
@@ -357,6 +358,34 @@ def test_impact_burst_at_contact_onset_then_decay():
     assert np.median(frame_std(pac[-20:])) < 1.5 * rest_std
 
 
+def _wobble_run(wobble: float, fn: float, speed: float, seed: int = 31) -> dict[str, np.ndarray]:
+    """300 frames of a contact sliding at `speed` (m/s) under full friction, slide_wobble_counts
+    `wobble`; every other input and the noise draws are the same whatever `wobble` is."""
+    model = BioTacModel(seed, params=BioTacParams(slide_wobble_counts=wobble))
+    ft = (-CORK.friction * fn, 0.0, 0.0)
+    sliding = [contact(20 + i, fn=fn, ft=ft, v=(speed, 0, 0)) for i in range(300)]
+    return run(model, rest(20) + sliding)
+
+
+def test_the_slide_wobble_needs_sliding_stays_below_100_hz_and_follows_pdc():
+    """params.py: the arm-object normal-pressure fluctuation while the skin slides, red below
+    ~100 Hz, its level ~ tared Pdc^slide_wobble_pdc_exp."""
+    p = BioTacParams()
+    still = [_wobble_run(w, 1.0, 0.0)["pac"] for w in (p.slide_wobble_counts, 0.0)]
+    np.testing.assert_array_equal(*still)  # a still contact: no wobble at all
+    added, pdc = {}, {}
+    for fn in (0.4, 1.6):
+        on, off = (_wobble_run(w, fn, 0.01) for w in (p.slide_wobble_counts, 0.0))
+        d = (on["pac"] - off["pac"])[40:].ravel()  # the wobble alone (and rounding)
+        f, psd = signal.welch(d, fs=PAC_HZ, nperseg=1024)
+        assert psd[(f >= 10) & (f < 100)].sum() > 0.8 * psd[f >= 10].sum()
+        added[fn] = d.std()
+        pdc[fn] = on["pdc"][40:].mean() - on["pdc"][:20].mean()
+    assert 2.0 < added[1.6] < 20.0  # Penn's slides: 4.3 / 5.6 counts at 10-30 / 30-100 Hz
+    expected = (pdc[1.6] / pdc[0.4]) ** p.slide_wobble_pdc_exp
+    assert added[1.6] / added[0.4] == pytest.approx(expected, rel=0.2)
+
+
 def test_precursor_pac_energy_rises_with_friction_use_before_any_slip():
     """r = |Ft| / (mu Fn) ramps 0.3 -> 0.95 with slip velocity 0: Pac energy must follow r."""
     mu, fn, n = CORK.friction, 1.0, 80
@@ -371,9 +400,12 @@ def test_precursor_pac_energy_rises_with_friction_use_before_any_slip():
         y = signal.lfilter(b, a, pac.ravel() - pac.mean()).reshape(pac.shape)
         band.append((y[40:] ** 2).sum(axis=1))
     energy, band = np.mean(energy, axis=0), np.mean(band, axis=0)
-    assert spearmanr(r, energy).statistic > 0.5
-    assert spearmanr(r, band).statistic > 0.5
-    assert energy[r > 0.85].mean() > 1.8 * energy[r < 0.45].mean()
+    # over 10-frame bins (a frame's energy is noisy) and between the ends of the ramp; with
+    # micro_gain_counts 0 the ratios come out 0.8-1.2 on these and other seeds
+    bins = lambda x: x.reshape(8, 10).mean(axis=1)  # noqa: E731
+    assert spearmanr(bins(r), bins(energy)).statistic > 0.6
+    assert energy[r > 0.85].mean() > 1.5 * energy[r < 0.45].mean()
+    assert band[r > 0.85].mean() > 1.3 * band[r < 0.45].mean()
 
 
 def test_a_steady_tangential_load_adds_no_micro_vibration():
