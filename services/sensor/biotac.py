@@ -51,8 +51,8 @@ PDC_SLOT = NE  # the Pdc word follows E19 in the frame (SynTouch biotac.h order)
 # Normal draws per frame, laid out so that the tail adds onto the output vector: resonance,
 # rest vibration, texture jitter, wobble (K each), then E (19), Pac (22), Pdc, Tdc, Tac noise,
 # and the ambient random walk.
-_TAIL = 4 * K
-_N_DRAWS = _TAIL + NE + K + 3 + 1
+_TAIL_START = 4 * K
+_N_DRAWS = _TAIL_START + NE + K + 3 + 1
 _VECTORS = ("tangential_force", "point", "normal", "slip_velocity")
 _SCALARS = ("normal_force", "motor_speed")
 _ONES3 = np.ones(3)
@@ -143,7 +143,7 @@ class BioTacModel:
         resonance = lti.from_ba(_unit_gain(b, a), a)
         b, a = signal.butter(2, p.pac_coloured_hz, fs=PAC_HZ)
         rest = lti.from_ba(_unit_gain(b, a) * (p.pac_coloured_counts * self._pac_coloured), a)
-        b, a = signal.butter(2, p.slide_wobble_hz, fs=PAC_HZ)
+        b, a = signal.butter(p.slide_wobble_order, p.slide_wobble_hz, fs=PAC_HZ)
         wobble = lti.from_ba(_unit_gain(b, a), a)
         self._stage2 = lti.Lifted(lti.sum_into(ac, [lti.gain(), resonance, rest, wobble]), K)
         self._x1 = self._stage1.zero_state()
@@ -218,7 +218,7 @@ class BioTacModel:
         out[NE : NE + K] = pac[0]
         out[NE + K :] = (p_fluid[PDC_SLOT], *temps)
         out += self._out_offset
-        out += noise[_TAIL:-1]
+        out += noise[_TAIL_START:-1]
         return self._message(contact, out)
 
     def _touch(self, fn: np.ndarray, ft: np.ndarray, point: np.ndarray, normal: np.ndarray,
@@ -235,7 +235,7 @@ class BioTacModel:
         )
         s2[1] = vib.excitation(fn, speed, noise_env, mu, noise[:K], uni)
         s2[0] += vib.texture(speed, wavelength, tex_env, noise[2 * K : 3 * K])
-        s2[3] = vib.wobble(float(p_fluid.sum()) / K, mean_speed, noise[3 * K : _TAIL])
+        s2[3] = vib.wobble(float(p_fluid.sum()) / K, mean_speed, noise[3 * K : _TAIL_START])
         a = skin.hertz_radius(fn)
         e_fn = fn[:NE]  # electrode i is read at substep i
         shift = skin.shear_shift(ft[:NE], e_fn, mu) if shear is None else shear[:NE]

@@ -98,26 +98,30 @@ class BioTacParams:
 
     # Rubbing and stick-slip while sliding (broadband into the skin resonance). A real slide
     # is no louder than its own rest at 100-300 Hz (Penn, 1 cm/s at ~150 counts: slide / rest
-    # 0.87 [0.65, 1.22] over 60 fingers), so the two gains (tuned at 8 and 120, then 4.3
-    # counts at 100-300 Hz on the Penn-like slides against Penn's 1.43 [1.11, 1.88]) are scaled
-    # together by 0.35: what they add there (1.35 counts in quadrature) is the most the Penn
-    # slides allow (at the 90th percentile, sqrt(1.22^2 - 1) of Penn's 1.85-count floor: 1.3).
-    rub_gain_counts: float = 2.8  # white excitation at 1 N, 20 mm/s, roughness 1 (calibrated)
+    # 0.87 [0.65, 1.22] over 60 fingers). The two gains (tuned at 8 and 120: 4.3 counts at
+    # 100-300 Hz on the Penn-like slides against Penn's 1.43 [1.11, 1.88]) are scaled together
+    # by 0.29, so that what they add there over the slide without them (1.3 counts in
+    # quadrature, replays of the six Penn-like slides) is what the loudest Penn finger has
+    # above its rest: sqrt(1.22^2 - 1) x its 1.85-count floor.
+    rub_gain_counts: float = 2.3  # white excitation at 1 N, 20 mm/s, roughness 1 (fitted)
     rub_smooth_floor: float = 0.25  # a glass-smooth surface still rubs (rubber friction)
-    stickslip_gain_counts: float = 42.0  # per N of mu*Fn per release event (calibrated)
+    stickslip_gain_counts: float = 35.0  # per N of mu*Fn per release event (fitted)
     stickslip_length_m: float = 2e-3  # mean sliding distance between stick-slip events
 
     # The arm-object system's normal-pressure fluctuation while the contact slides: the real
     # slide's 10-100 Hz. Over the Penn slides' middle half it reads 4.3 / 5.6 counts RMS at
-    # 10-30 / 30-100 Hz; it follows Pdc (coherence 0.88 at 2-10 Hz, 0.67 at 10-20 Hz), is
-    # anti-phase between the gripper's two fingers (they and the object moving against each
-    # other) and grows as Pdc^0.65-1.04 on the metal bar. pybullet's rigid arm and object make
-    # none of it, so the sensor adds it to the fluid pressure Pac reads: white noise through a
-    # 2nd-order low-pass, its level following tared Pdc while the skin slides. Fitted to those
-    # two bands on the Penn-like slides (config.files.REALISM_COLLECTS). Penn slides at 1 cm/s
-    # only, so it has no speed dependence beyond the onset ramp of texture_speed_onset.
-    slide_wobble_counts: float = 8.2  # at slide_wobble_pdc_ref (fitted, above)
-    slide_wobble_hz: float = 40.0  # corner of the low-pass (fitted, above)
+    # 10-30 / 30-100 Hz and falls by -49 dB/decade from 30 to 100 Hz; it follows Pdc (coherence
+    # 0.88 at 2-10 Hz, 0.67 at 10-20 Hz), is anti-phase between the gripper's two fingers (they
+    # and the object moving against each other) and grows as Pdc^0.65-1.04 on the metal bar.
+    # pybullet's rigid arm and object make none of it, so the sensor adds it to the pressure
+    # Pac reads: white noise through a low-pass, its level following tared Pdc while the skin
+    # slides. Corner and level fitted to both bands on replays of the Penn-like slides
+    # (config.files.REALISM_COLLECTS). Not modelled: its Pdc part (~0.06 counts, below Pdc's
+    # quantum), the two fingers' anti-phase (each simulated finger draws its own), any speed
+    # law beyond the onset ramp of texture_speed_onset (Penn slides at 1 cm/s only).
+    slide_wobble_counts: float = 8.0  # RMS before the 10 Hz AC coupling, at the ref (fitted)
+    slide_wobble_hz: float = 44.0  # corner of the low-pass (fitted, above)
+    slide_wobble_order: int = 4  # Butterworth order: -80 dB/decade (Penn: -49, 30-100 Hz)
     slide_wobble_pdc_ref: float = 150.0  # tared Pdc counts: the Penn squeezes' load
     slide_wobble_pdc_exp: float = 0.7  # level ~ Pdc^0.7 (Penn's metal bar, above)
 

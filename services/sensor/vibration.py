@@ -1,4 +1,5 @@
-"""Sources of the Pac vibration at 2.2 kHz, from the contact state only (docs/design.md §6).
+"""Sources of the Pac vibration at 2.2 kHz, from the contact state and the fluid pressure
+(docs/design.md §6).
 
 Three kinds of output: excitations of the skin/fluid resonance (impacts dFn/dt, slip onsets,
 stick-slip releases, rubbing while sliding, incipient-slip micro-vibration of the Cattaneo-Mindlin
@@ -27,7 +28,7 @@ _RAMP = np.arange(1, SUBSTEPS + 1) / SUBSTEPS  # envelope interpolation weights
 
 
 class VibrationSources:
-    """Stateful generator of the resonance excitation and the direct tones of one frame."""
+    """Stateful generator of one frame's resonance excitation, direct tones and wobble input."""
 
     def __init__(self, p: BioTacParams, motor_phases: np.ndarray) -> None:
         self.p = p

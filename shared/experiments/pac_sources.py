@@ -33,9 +33,9 @@ SOURCES: dict[str, dict[str, float]] = {
     "impacts (dFn)": {"impact_gain_counts_per_n": 0.0},
     "incipient slip (dFt)": {"micro_gain_counts": 0.0},
     "pressure (Pdc's AC coupling)": {"pac_per_pdc": 0.0},
-    "sliding (onset, rubbing, stick-slip, texture)": {
+    "sliding (onset, rubbing, stick-slip, texture, wobble)": {
         "slip_onset_gain": 0.0, "rub_gain_counts": 0.0, "stickslip_gain_counts": 0.0,
-        "texture_gain_counts": 0.0,
+        "texture_gain_counts": 0.0, "slide_wobble_counts": 0.0,
     },
 }  # fmt: skip
 ALL_OFF = {k: v for off in SOURCES.values() for k, v in off.items()}
