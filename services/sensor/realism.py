@@ -659,10 +659,9 @@ def summary_line(source: str, verdicts: dict[str, str]) -> str:
             f"range** ({n_na} of {len(values)} not comparable: n/a).")  # fmt: skip
 
 
-def load_baseline(path: Path | str, source: str | None = None) -> dict[str, float]:
-    """The simulated medians of a previous realism.json (NaN where it had none): those the
-    file compared with `source` (schema 3; none for a source it did not hold), else, for an
-    older file or no source, its overall ones."""
+def read_baseline(path: Path | str) -> dict:
+    """A previous realism.json's payload, read once (a pipe such as `<(git show ...)` cannot be
+    read twice) and checked: BaselineError naming the file when it is not one."""
     path = Path(path)
     try:
         payload = json.loads(path.read_text())
@@ -670,6 +669,15 @@ def load_baseline(path: Path | str, source: str | None = None) -> dict[str, floa
         raise BaselineError(f"{path}: no such baseline file (give --baseline PATH)") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise BaselineError(f"{path}: not a JSON baseline ({err})") from None
+    baseline_medians(payload, path)
+    return payload
+
+
+def baseline_medians(payload: object, path: Path | str, source: str | None = None
+                     ) -> dict[str, float]:  # fmt: skip
+    """The simulated medians of a realism.json payload (NaN where it had none): those the file
+    compared with `source` (schema 3; none for a source it did not hold), else, for an older
+    file or no source, its overall ones. `path` names the file in errors."""
     sim = payload.get("sim") if isinstance(payload, dict) else None
     by_source = payload.get("sim_by_source") if isinstance(payload, dict) else None
     if isinstance(by_source, dict) and source is not None:  # schema 3: the source's own load
@@ -685,9 +693,17 @@ def load_baseline(path: Path | str, source: str | None = None) -> dict[str, floa
         raise BaselineError(f"{path}: a 'sim' median is not a number ({err})") from None
 
 
-def load_baselines(path: Path | str, sources: Sequence[str]) -> dict[str, dict[str, float]]:
-    """`load_baseline` for each real source, keyed by source."""
-    return {source: load_baseline(path, source) for source in sources}
+def load_baseline(path: Path | str, source: str | None = None) -> dict[str, float]:
+    """`baseline_medians` of the realism.json at `path`."""
+    return baseline_medians(read_baseline(path), path, source)
+
+
+def load_baselines(path: Path | str, sources: Sequence[str], payload: dict | None = None
+                   ) -> dict[str, dict[str, float]]:  # fmt: skip
+    """`baseline_medians` for each real source, keyed by source, from one read of `path` (or
+    from its `payload`, already read)."""
+    payload = read_baseline(path) if payload is None else payload
+    return {source: baseline_medians(payload, path, source) for source in sources}
 
 
 def contact_pdc(trials: Sequence[Trial]) -> float:

@@ -84,16 +84,14 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)  # fmt: skip
 
 
-def _baseline(args: argparse.Namespace) -> Path | None:
-    """The baseline file, read once so that a bad one fails before any work."""
-    from slipguard.sensor.realism import load_baseline
+def _baseline(args: argparse.Namespace) -> tuple[Path, dict] | None:
+    """The baseline file and its payload, read once, before any work (a bad one fails there)."""
+    from slipguard.sensor.realism import read_baseline
 
     if args.no_baseline:
         return None
     path = args.baseline or default_baseline()
-    if path is not None:
-        load_baseline(path)
-    return path
+    return None if path is None else (path, read_baseline(path))
 
 
 def _sim_to_real(args: argparse.Namespace, real: list, tmp: Path) -> str:
@@ -150,11 +148,11 @@ def run(args: argparse.Namespace) -> int:
             sim = load_dataset(args.dataset)
         real = import_real(args.real or real_data_dir())
         sources = sorted({str(t.meta.get("source")) for t in real})
-        baselines = None if baseline is None else load_baselines(baseline, sources)
+        path, payload = baseline or (None, None)
+        baselines = None if path is None else load_baselines(path, sources, payload)
         appendix = _sim_to_real(args, real, Path(tmp)) if args.sim_to_real else ""
-        report = write_report(
-            sim, real, args.out, baselines, None if baseline is None else shown(baseline), appendix
-        )
+        named = None if path is None else shown(path)
+        report = write_report(sim, real, args.out, baselines, named, appendix)
     print(report.read_text())
     print(f"\nreport: {report}")
     if baseline is None:

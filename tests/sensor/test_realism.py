@@ -343,6 +343,29 @@ def test_baseline_round_trip_and_errors(tmp_path: Path) -> None:
         assert str(path) in str(err.value) and "\n" not in str(err.value)
 
 
+def test_a_baseline_is_read_once_so_a_pipe_serves(tmp_path: Path) -> None:
+    """`--baseline <(git show REV:docs/report/realism/realism.json)`: a pipe gives its bytes
+    once, and every source's medians come from that one read."""
+    import os
+    import threading
+
+    text = json.dumps(rz.json_safe({"sim": rz.channel_stats([synthetic_trial()])}))
+    fifo = tmp_path / "baseline.fifo"
+    os.mkfifo(fifo)
+    out: dict = {}
+    reader = threading.Thread(  # a second read would wait on the pipe for ever
+        target=lambda: out.update(rz.load_baselines(fifo, ["penn-haptics", "biotac-slide"])),
+        daemon=True,
+    )
+    reader.start()
+    fifo.write_text(text)  # returns once the reader has opened the pipe
+    reader.join(timeout=60)
+    assert not reader.is_alive(), "the baseline was read twice: the pipe had nothing left"
+    both = out
+    assert both["penn-haptics"]["pdc_rest_level"] == pytest.approx(801.0)
+    assert both["biotac-slide"] == both["penn-haptics"]  # an old file: its overall medians
+
+
 def _png_size(path: Path) -> tuple[int, int]:
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
