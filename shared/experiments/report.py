@@ -416,8 +416,9 @@ def plane_why(rows: list[dict], delays: dict[tuple[str, int], list[int]],
         "can afford: the reaction window (next section, when measured) shows how late that "
         "is per object.\n\n"
         + table
-        + f"\n\nHow trials ended: {ends}; {capped} of {len(rows)} ran for 10 s or more (slip "
-        "said again within every 2 s while the controller pressed)."
+        + f"\n\nHow trials ended: {ends}; {capped} of {len(rows)} ran for 10 s or more of "
+        "frames, the settle and the exit included (slip said again within every 2 s while the "
+        "controller pressed; the falsifiable checks below count the stabilizing frames alone)."
     )
 
 

@@ -570,11 +570,17 @@ class PartnerCell:
     counts: dict[str, int]
 
 
+# The object's displacement means over the sessions that held it: a dropped cup falls on (up
+# to tens of metres in the trace), which would say nothing about how still the grip held it.
+HELD_ONLY = frozenset({"displacement_max_m", "displacement_final_m", "displacement_fall_m"})
+
+
 def partner_summary(
     rows: Iterable[Mapping[str, Any]],
 ) -> dict[tuple[str, int, float], PartnerCell]:
     """Per (feature, tau, ramp), the drop rate and the mean of each PARTNER_METRICS key over
-    trials (rows must carry partner_metrics' keys; None, as JSON writes NaN, counts as NaN)."""
+    trials (rows must carry partner_metrics' keys; None, as JSON writes NaN, counts as NaN),
+    the displacements over the held trials only (HELD_ONLY)."""
     rows = _check_rows(rows, extra=("ramp", *PARTNER_METRICS))
     groups: dict[tuple[str, int, float], list[Mapping]] = {}
     for r in rows:
@@ -585,7 +591,8 @@ def partner_summary(
         g = groups[key]
         means, counts = {}, {}
         for m in PARTNER_METRICS:
-            stat = _mean_std([math.nan if r[m] is None else float(r[m]) for r in g])
+            over = [r for r in g if not r["dropped"]] if m in HELD_ONLY else g
+            stat = _mean_std([math.nan if r[m] is None else float(r[m]) for r in over])
             means[m], counts[m] = stat.mean, stat.n
         out[key] = PartnerCell(len(g), drop_rate(g), means, counts)
     return out
@@ -617,5 +624,5 @@ def partner_table_md(summary: Mapping[tuple[str, int, float], PartnerCell]) -> s
               "reaction motion ms", "responded %", "chance %", "sign changes /s",
               "press bursts /s",
               "RMS v_n mm/s",
-              "max disp. mm", "final disp. mm"]  # fmt: skip
+              "max disp. mm (held)", "final disp. mm (held)"]  # fmt: skip
     return _md(header, body)

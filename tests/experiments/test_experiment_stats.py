@@ -395,6 +395,7 @@ def test_partner_metrics_and_their_table():
         ("spectral", 0, 0.0, True),
     ]):  # fmt: skip
         m = dict(metrics, reaction_s=0.02 * (i + 1)) if i != 1 else dict(metrics, reaction_s=None)
+        m["displacement_max_m"] = 50.0 if dropped else 0.001 * (i + 1)  # a dropped cup falls on
         rows.append({**base, **m, "trial": i, "feature": feature, "tau": tau, "ramp": ramp,
                      "dropped": dropped})  # fmt: skip
     summary = es.partner_summary(rows)
@@ -402,6 +403,9 @@ def test_partner_metrics_and_their_table():
     cell = summary[("delta", 10, 0.0)]
     assert cell.trials == 2 and cell.drop_rate == 0.5
     assert cell.means["reaction_s"] == pytest.approx(0.02) and cell.counts["reaction_s"] == 1
+    assert cell.means["displacement_max_m"] == pytest.approx(0.001)  # the held session's only
+    assert cell.counts["displacement_max_m"] == 1
+    assert math.isnan(summary[("spectral", 0, 0.0)].means["displacement_max_m"])  # none held
     assert es.drop_rate(rows) == 0.5
     table = es.partner_table_md(summary).splitlines()
     assert len(table) == 5
