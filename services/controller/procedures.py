@@ -1,13 +1,19 @@
 """The data-collection procedures of §3.2 as a pure, frame-by-frame state machine.
 
-Slip trial: rest (baseline), descend (straight down until contact, then along the electrodes'
-contact normal, estimated in contact only) until the target tared Pdc holds, survey along a random
-tangential velocity (|v| <= 0.05 m/s) under the eq. (10) controller, retreat. Static trial: the
-same, but the survey phase is one second of static contact in which the arm holds still (§3.2:
-"the robot effectively stays in static contact"): the pressure loop, left on, would answer the
-sensor's noise with a velocity step every frame, and those steps made the simulated Pac during
-a hold twice as lively as a real squeeze's. Inputs are the frame's raw counts and the
-fingertip orientation; output is a world-frame velocity command. No clock, no I/O.
+Slip trial: rest (baseline), descend straight down (§3.2: "moved the fingertip down toward the
+object") until the target tared Pdc holds, survey along a random velocity tangent to the
+electrodes' contact normal under the eq. (10) controller (|v| <= 0.05 m/s; its corrections along
+the live estimate), retreat straight up ("returned to its initial position"). The descent does
+not follow the estimate: the estimate leans toward the side the skin is dragged to (a real
+BioTac's does by 48 degrees on the Penn slides: sensor/params.py `drag_*`), so pressing along it
+pushes the skin further that way, a loop that ran the collections' Pdc to 5-30x their target.
+
+Static trial: the same, but the survey phase is one second of static contact in which the arm
+holds still (§3.2: "the robot effectively stays in static contact"): the pressure loop, left on,
+would answer the sensor's noise with a velocity step every frame, and those steps made the
+simulated Pac during a hold twice as lively as a real squeeze's. Inputs are the frame's raw
+counts and the fingertip orientation; output is a world-frame velocity command. No clock, no
+I/O.
 
 `CollectionCore` is what the controller service (and the in-process collection) runs for a
 "collect" TrialSpec: the procedure behind the stabilizer's interface, answering every frame
@@ -101,7 +107,8 @@ class CollectionProcedure:
         self.baseline: np.ndarray | None = None  # (44,) x_t order, set after the rest phase
         self._rest: list[np.ndarray] = []
         self._pd = SurveyController(plan.target_pdc, plan.gains)
-        self._normal = np.asarray(plan.approach_direction, float)  # toward the object
+        self._down = np.asarray(plan.approach_direction, float)  # toward the object
+        self._normal = self._down  # the electrodes' estimate, once in contact
         self._v_des = np.zeros(3)
         self._frames_in_phase = 0
         self._count = 0  # settle or out-of-contact counter
@@ -147,9 +154,9 @@ class CollectionProcedure:
             self._start_survey()
         elif self._frames_in_phase > plan.approach_timeout_s * FRAME_HZ:
             self._enter(Phase.RETREAT)
-        v = self._pd.command(pdc, self._normal, np.zeros(3))
+        v = self._pd.command(pdc, self._down, np.zeros(3))
         if pdc < P_THRESH_COUNTS:  # not yet touching: at least the guarded move's speed
-            v = max(float(v @ self._normal), plan.approach_speed_min) * self._normal
+            v = max(float(v @ self._down), plan.approach_speed_min) * self._down
         return v
 
     def _start_survey(self) -> None:
@@ -178,7 +185,7 @@ class CollectionProcedure:
             self._frames_in_phase > plan.retreat_timeout_s * FRAME_HZ
         ):
             self._enter(Phase.DONE)
-        return -plan.retreat_speed * self._normal
+        return -plan.retreat_speed * self._down
 
     @property
     def done(self) -> bool:
@@ -187,7 +194,7 @@ class CollectionProcedure:
 
 # A collection's survey_loop (its manifest's): bump DESIGNED_LOOP's number whenever the
 # designed loop (survey.py) or its ramp changes what a trial does.
-PD_LOOP, DESIGNED_LOOP = "pd-lag-scaled", "pid-designed-2"
+PD_LOOP, DESIGNED_LOOP = "pd-lag-scaled", "pid-designed-3"
 
 
 def survey_loop(physics: RigPhysics) -> str:

@@ -9,7 +9,8 @@ docs/design.md §6 (the relations live in skin.py, vibration.py, thermal.py). Pe
   texture and motor tones, rest vibration and the arm-object wobble while sliding, through the
   10-1040 Hz AC coupling; plus noise.
 - Electrodes: Hertz footprint shifted by the skin's shear (ContactState.skin_shear, the arm's
-  skin state; inferred from the tangential force when absent), ballooning with fluid
+  skin state; inferred from the tangential force when absent), the skin dragged over the core
+  by it (the finger's sides) and creeping on under a steady drag, ballooning with fluid
   pressure, impedance to counts; electrode i is read at substep i (SynTouch frame order:
   E1..E19, Pdc, Tac, Tdc).
 - Tdc/Tac: the fluid cooling in contact, alike on every object over seconds, through the
@@ -29,6 +30,7 @@ from slipguard.constants import (
     ADC_MAX,
     ELECTRODE_NORMALS,
     FEATURE_SIZE,
+    FRAME_DT,
     N_ELECTRODES,
     PAC_HZ,
     PAC_PER_FRAME,
@@ -155,6 +157,9 @@ class BioTacModel:
         self._pdc_map = self._pdc_law()
         self._pac_gain = p.pac_sign * p.pac_per_pdc
         self._balloon_rest = -p.balloon_m_per_count * self._balloon  # closure per Pdc count
+        self._creep = np.zeros(NE)  # the skin's crept drag (closure, m): state
+        self._creep_keep = float(np.exp(-FRAME_DT / p.drag_creep_tau_s))
+        self._creep_gain = p.drag_creep_per_s * p.drag_creep_tau_s
         area_1n = np.pi * float(skin.hertz_radius(1.0)) ** 2
         self._area_scale = np.pi / K / area_1n  # sum(a^2) -> mean area / area at 1 N
         self._out_offset = self.rest_levels  # rest levels of everything but the electrodes
@@ -208,6 +213,7 @@ class BioTacModel:
             s2[1] = self._vib.release()
             s2[3] = 0.0
             closure = p_fluid[:NE] * self._balloon_rest
+            self._creep *= self._creep_keep  # the crept skin relaxes back
             temps = self._thermal.step(0.0, 0.0, 0.0, 0.0, noise[-1])
         if motor.any():  # arm moving (at rest there is no motor vibration)
             s2[0] += self._vib.motor(motor)
@@ -241,9 +247,18 @@ class BioTacModel:
         shift = skin.shear_shift(ft[:NE], e_fn, mu) if shear is None else shear[:NE]
         nrm = _unit_normals(normal[:NE], e_fn)
         closure = skin.gap_closure(point[:NE], nrm, a[:NE], shift, p_fluid[:NE], self._balloon, p)
+        closure += self._drag(skin.skin_drag(point[:NE], shift, p_fluid[:NE], p))
         area = float((a * a).sum()) * self._area_scale
         temps = self._thermal.step(area, mat.effusivity, mean_speed, float(a.max()), noise[-1])
         return closure, temps
+
+    def _drag(self, elastic: np.ndarray) -> np.ndarray:
+        """The skin's drag with its creep: a first-order lag of the elastic drag (time constant
+        drag_creep_tau_s) added at drag_creep_per_s x tau, so that under a steady drag it
+        grows by drag_creep_per_s of the elastic part per second at first (params.py)."""
+        self._creep *= self._creep_keep
+        self._creep += (1.0 - self._creep_keep) * elastic
+        return elastic + self._creep_gain * self._creep
 
     def _message(self, contact: ContactState, out: np.ndarray) -> BioTacFrame:
         """Round and clip to 12-bit counts (ADC saturation) and wrap as a BioTacFrame."""

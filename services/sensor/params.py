@@ -148,23 +148,59 @@ class BioTacParams:
     # The Penn squeeze-and-hold's per-electrode pattern (median over 60 fingers, hold's second
     # half): the tip facet's 7-10 fall ~30 counts, the finger's sides (1, 4, 6, 11, 14, 16:
     # electrode normals along +-y) rise 30-69, the pad's diagonals (2, 3, 5, 12, 13, 15) and
-    # 17-19 only -10..+16. Fitted to it, replaying the simulated Penn collection's holds
-    # through the sensor: the compression spread through the 2 mm skin-to-core layer (was a
-    # tuned 3 mm) and a bulge growing toward the sides (below): 13.4 counts RMS over the 19
-    # electrodes, was 21.9 (a kernel of 1 mm, thinner than the layer, would give 12.0).
+    # 17-19 only -10..+16. Fitted to it (Nelder-Mead), replaying the contacts of the simulated
+    # Penn collection's holds (straight descent, §3.2) through the sensor: the compression
+    # spread through the 2 mm skin-to-core layer and a bulge growing toward the sides (below):
+    # 7.6 counts RMS over the 19 electrodes (the previous fit, made on holds whose descent
+    # steered along the estimate: 15.1 on these; before it 21.9).
     electrode_kernel_m: float = 2.0e-3  # spread of skin compression (the layer, above)
     # gap closure per metre of Hertz indentation a^2/R, fitted with the pattern above at the
-    # Penn squeezes' own load (150 counts; was 1.0, set against their min/max/mean change)
-    compress_gain: float = 0.70
-    dipole_gain: float = 3.5  # leading-side closure / trailing-side opening per shift (tuned:
-    # Penn slides move electrodes by -214..+157 at ~0.7 N, README up to 300-500)
+    # Penn squeezes' own load (150 counts)
+    compress_gain: float = 0.81
+    # Shear: "tangential forces result in sliding of the skin, causing a distributed pattern of
+    # impedance changes in electrodes along the sides of the finger" (SynTouch, Force Sensing;
+    # Lin et al., ICRA 2013). The Penn slides (lateral, along the sensor's y) show it: slide
+    # minus hold, the side electrodes 11 and 1 move -268 / +132 counts (median of 60 fingers,
+    # the two fingers mirrored), 14 / 4 -77 / +44, 16 / 6 -50 / +35, the facet and the pad
+    # < 40. Two terms, the local one under the contact and the skin dragged over the core:
+    # closure (shift . n_i) exp(-|r_i| / drag_length), n_i the electrode's normal, r_i its
+    # distance from the contact. Fitted together, replaying the simulated Penn collection's
+    # slides turned to slide along y (the arm's shear ~0.23 mm there), with the drag's creep
+    # (below): 17 counts RMS over the 19 electrodes against that pattern (the local dipole
+    # alone, tuned 3.5: 78). The gain also
+    # holds what the arm's shear lacks: the real skin slides over the core further than the
+    # contact's stick travel (Penn's forces are unknown, so the two cannot be told apart).
+    dipole_gain: float = 1.0  # leading-side closure / trailing-side opening per shift (fitted)
     dipole_kernel_m: float = 4.5e-3
+    drag_gain: float = 3.1  # gap closure per metre of shift along the electrode normal (fitted)
+    drag_length_m: float = 9.5e-3  # its decay with distance from the contact (fitted)
+    # The drag grows with the load faster than the contact's shear (its stick travel, ~Fn^(2/3))
+    # below the Penn load: slid laterally, the slide CSVs' side electrodes 1 and 11 move 26-28
+    # counts at ~30 tared Pdc counts (median over the 30 slides), the Penn fingers' ~200 at
+    # ~150. So the drag is scaled by min(Pdc / drag_pdc_ref, 1)^drag_pdc_exp, the exponent
+    # fitted to the CSVs' sides on replays of collections at their load and speed (sides 30
+    # counts at 0.25, 20 at 0.5, 47 without the law; the note on issue 12). The training
+    # targets (20-80 counts) lie between the two sources. Above the Penn load the drag follows
+    # the shear alone: Penn's own fingers (60-227 counts) grow only as Pdc^0.30 (r 0.65).
+    drag_pdc_ref: float = 150.0  # tared Pdc counts: the Penn slides' load
+    drag_pdc_exp: float = 0.3  # (fitted)
+    # The drag creeps: through every Penn slide (60 of 60 fingers, 1 cm/s at ~142 counts) the
+    # side electrodes' drag jumps at the onset (~100 counts in 0.1-0.6 s) and then grows on,
+    # linearly (46 counts/s over 0.7-2.3 s, 44 over 2.4-4 s; median over fingers), by 0.45 of
+    # the onset's jump per second (median; r 0.59 between the two). A viscoelastic skin over
+    # its fluid: a first-order lag of the elastic drag added at drag_creep_per_s x its time
+    # constant, so it grows by drag_creep_per_s of the elastic drag per second at first. No
+    # curvature within the 4 s slides, so the time constant is only bounded (>> 4 s; taken 20
+    # s). Not told apart: growth with the distance slid rather than time under load (the
+    # slide CSVs, already sliding at 2-3 cm/s when they start, follow their falling Pdc).
+    drag_creep_per_s: float = 0.45  # growth per second relative to the elastic drag (fitted)
+    drag_creep_tau_s: float = 20.0  # the creep's time constant (bounded only: >> 4 s)
     # The skin bulges outward with fluid pressure where nothing holds it: at an electrode with
     # normal n, by balloon_floor + (1 - balloon_floor) |n_y|^balloon_side_exp of the sides'
     # bulge (the pad and the tip facet lie on the contact and the core). Fitted (above).
-    balloon_m_per_count: float = 0.91e-6  # a side electrode's bulge per Pdc count (fitted)
-    balloon_side_exp: float = 2.8  # (fitted)
-    balloon_floor: float = 0.49  # share at the pad and the facet, n_y = 0 (fitted)
+    balloon_m_per_count: float = 1.07e-6  # a side electrode's bulge per Pdc count (fitted)
+    balloon_side_exp: float = 2.95  # (fitted)
+    balloon_floor: float = 0.03  # share at the pad and the facet, n_y = 0 (fitted)
     balloon_spread: float = 0.15  # each electrode's bulge: relative std between sensors (~15%)
     electrode_noise_counts: float = 0.4  # Penn rest std 0.1-0.9
 

@@ -30,7 +30,7 @@ _TINY = 1e-12
 
 __all__ = [
     "hertz_radius", "friction_use", "slip_annulus_fraction", "shear_shift", "gap_closure",
-    "electrode_counts", "rest_impedance",
+    "skin_drag", "electrode_counts", "rest_impedance",
 ]  # fmt: skip
 
 
@@ -70,8 +70,9 @@ def gap_closure(
 
     Three parts: the Hertz indentation a^2/R spread through skin and fluid (Gaussian in the
     distance from the electrode to the shifted contact centre, times the alignment of the
-    electrode normal with the contact normal); a shear dipole (leading side closes, trailing
-    side opens); and the skin ballooning outward with fluid pressure (negative closure).
+    electrode normal with the contact normal); a shear dipole under the contact (leading side
+    closes, trailing side opens); and the skin ballooning outward with fluid pressure
+    (negative closure). The skin's drag over the core (`skin_drag`) comes on top.
     """
     a2 = a * a
     align = np.maximum((_INWARD * normal) @ _ONES3, 0.0)  # unit normals: align <= 1
@@ -85,6 +86,19 @@ def gap_closure(
     press += dip
     press *= align
     return press - p_fluid * balloon * p.balloon_m_per_count
+
+
+def skin_drag(point: np.ndarray, shift: np.ndarray, p_fluid: np.ndarray, p: BioTacParams
+              ) -> np.ndarray:  # fmt: skip
+    """Closure d (m) from the skin dragged over the core by the shear (row i: electrode i):
+    the gap closes over every electrode whose normal points along the shift, fading with its
+    distance from the contact (the finger's sides by the tip) and growing with the load below
+    the Penn load (params.py `drag_*`); its instantaneous (elastic) part."""
+    rel = ELECTRODE_POSITIONS_M - point
+    drag = (ELECTRODE_NORMALS * shift) @ _ONES3 * p.drag_gain
+    drag *= np.exp(np.sqrt((rel * rel) @ _ONES3) * (-1.0 / p.drag_length_m))
+    drag *= np.clip(p_fluid * (1.0 / p.drag_pdc_ref), 0.0, 1.0) ** p.drag_pdc_exp
+    return drag
 
 
 def electrode_counts(z_rest: np.ndarray, closure: np.ndarray, p: BioTacParams) -> np.ndarray:

@@ -5,7 +5,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from slipguard.constants import FRAME_DT, FRAME_HZ, P_THRESH_COUNTS, STATIC_HOLD_S, X_PDC
+from slipguard.constants import (
+    FRAME_DT,
+    FRAME_HZ,
+    P_THRESH_COUNTS,
+    STATIC_HOLD_S,
+    X_ELECTRODES,
+    X_PDC,
+)
 from slipguard.controller.procedures import (
     CollectionProcedure,
     Phase,
@@ -14,6 +21,7 @@ from slipguard.controller.procedures import (
     tangent_direction,
 )
 from slipguard.controller.survey import SurveyController, SurveyGains
+from slipguard.tactile.normal import contact_normal
 
 REST = np.array([3300.0] * 19 + [2040.0] * 22 + [800.0, 1940.0, 2040.0])
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
@@ -234,3 +242,33 @@ def test_a_slide_ramps_in_over_the_integral_time_and_integrates_only_then():
     ((_, v),) = run(proc, [40.0])  # the integral started from zero with the slide
     want = gains.kp * 10.0 + gains.kd * 10.0 / FRAME_DT + gains.kp * 10.0 * FRAME_DT / gains.ti
     assert v @ DOWN == pytest.approx(min(want, gains.max_correction), rel=1e-9)
+
+
+def test_the_descent_and_the_retreat_go_straight_whatever_the_electrodes_estimate():
+    """§3.2: "moved the fingertip down toward the object", "returned to its initial position".
+    A dragged skin tilts the estimate toward the finger's side (the Penn slides: 48 degrees),
+    so only the survey's corrections follow it (eq. 10); the approach and the retreat do not."""
+    plan = ProcedurePlan("slip", target_pdc=50.0, survey_speed=0.02, survey_angle=0.0)
+    tilted = raw(50.0)
+    tilted[0] -= 120.0  # electrode 1 closes: the estimate leans toward its normal
+    tilted[16] -= 40.0  # and the pad's 17, below
+    estimate = contact_normal(tilted[X_ELECTRODES], REST[X_ELECTRODES])
+    assert np.degrees(np.arccos(estimate @ DOWN)) > 30
+    procs = [CollectionProcedure(plan) for _ in range(2)]
+    for proc in procs:
+        run(proc, [0.0] * plan.rest_frames)
+        light = tilted.copy()
+        light[X_PDC] -= 20.0  # in contact, short of the target: pressing on, straight down
+        v = proc.step(light, IDENTITY)
+        np.testing.assert_allclose(v / np.linalg.norm(v), DOWN, atol=1e-12)
+        for _ in range(plan.settle_frames):
+            proc.step(tilted, IDENTITY)
+        assert proc.phase == Phase.SURVEY
+    pressed = tilted.copy()
+    pressed[X_PDC] += 30.0  # over the target: the correction backs off along the estimate
+    correction = procs[1].step(pressed, IDENTITY) - procs[0].step(tilted, IDENTITY)
+    np.testing.assert_allclose(correction / np.linalg.norm(correction), -estimate, atol=1e-9)
+    proc = procs[0]
+    while proc.phase == Phase.SURVEY:
+        proc.step(tilted, IDENTITY)
+    np.testing.assert_allclose(proc.step(tilted, IDENTITY), -plan.retreat_speed * DOWN)

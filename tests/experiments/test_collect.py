@@ -17,6 +17,7 @@ from slipguard.constants import (
     LABEL_STATIC,
     STATIC_HOLD_S,
 )
+from slipguard.controller.procedures import DESIGNED_LOOP, PD_LOOP
 from slipguard.data.dataset import load_dataset, read_manifest
 from slipguard.experiments.collect import collect, collect_trial, plan_trials
 from slipguard.messages import RigPhysics
@@ -136,7 +137,7 @@ def test_a_dataset_of_another_survey_loop_does_not_resume(tmp_path, physics):
                                   physics=physics)  # fmt: skip
     collect(tmp_path, seed=7, config=one, workers=1, progress=False)
     manifest = json.loads((tmp_path / "manifest.json").read_text())
-    assert manifest["survey_loop"] in ("pd-lag-scaled", "pid-designed-2")
+    assert manifest["survey_loop"] in (PD_LOOP, DESIGNED_LOOP)
     for stored in (None, "pid-designed-1"):
         written = {k: v for k, v in manifest.items() if k != "survey_loop"}
         if stored:

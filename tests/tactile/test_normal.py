@@ -1,7 +1,9 @@
 """Wettels' contact-normal estimate (tactile/normal.py, paper §2.5) on the simulated BioTac:
-exact for a contact centred on the tip's electrode facet, tilted toward the pad when the skin
-is sheared toward it. The plane trials' flat objects show that tilt at the friction limit (the
-12-14 degree press error of an earlier docs/report/report.md: git log -- docs/report)."""
+within a degree for an unsheared contact centred on the tip's electrode facet (the pad's
+electrode 17 is pressed a little, as the Penn holds press it: -10 counts, median of 60),
+tilted toward the pad when the skin is sheared toward it. The plane trials' flat objects show
+that tilt at the friction limit (the 12-14 degree press error of an earlier
+docs/report/report.md: git log -- docs/report)."""
 
 from __future__ import annotations
 
@@ -41,11 +43,14 @@ def _degrees(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.mark.parametrize("fn", [0.5, 1.4, 10.0])
-def test_a_contact_centred_on_the_tip_facet_is_estimated_exactly(fn: float) -> None:
-    for shear in (0.0, 0.8e-3):  # unsheared, or sheared toward the tip (away from the pad)
+def test_a_contact_centred_on_the_tip_facet_is_estimated_within_a_degree(fn: float) -> None:
+    """Unsheared or sheared toward the tip (away from the pad): the facet's electrodes carry
+    the estimate; the skin's drag (sensor/skin.py) closes electrodes 1 and 11 by the tip a
+    little, and the pad electrode responds a fifth of the facet's most at most."""
+    for shear in (0.0, 0.8e-3):
         estimate, responses = _settled(fn, shear * TOWARD_TIP)
-        assert _degrees(estimate, FACET) < 0.5
-        assert responses[PAD_ELECTRODE] == 0.0
+        assert _degrees(estimate, FACET) < 1.5
+        assert responses[PAD_ELECTRODE] < 0.2 * responses[6:10].max()
 
 
 def test_skin_sheared_toward_the_pad_tilts_the_estimate_toward_it() -> None:
@@ -55,6 +60,6 @@ def test_skin_sheared_toward_the_pad_tilts_the_estimate_toward_it() -> None:
         errors.append(_degrees(estimate, FACET))
         to_pad.append(_degrees(estimate, ELECTRODE_NORMALS[PAD_ELECTRODE]))
         pad.append(responses[PAD_ELECTRODE])
-    assert errors[0] < 0.5 < 5.0 < errors[1] < errors[2]
+    assert errors[0] < 1.5 < 5.0 < errors[1] < errors[2]
     assert to_pad[2] < to_pad[1] < to_pad[0]  # the tilt is toward the pad electrode's normal
-    assert pad[0] == 0.0 < pad[1] < pad[2]  # the leading side closes over the pad electrode
+    assert pad[0] < pad[1] < pad[2]  # the leading side closes over the pad electrode
