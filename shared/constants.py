@@ -135,7 +135,7 @@ SERVO_TIME_CONSTANT_S = 1.0 / SERVO_POSITION_GAIN_PER_S
 # another sensor, which would mix two sensors in one dataset or campaign. Change it with the
 # parameters (tests/sensor/test_biotac.py fails until it matches) and whenever the sensor
 # model's code changes what it outputs.
-SENSOR_MODEL = "bc6b0ec041b0"
+SENSOR_MODEL = "b28c823165eb"
 
 # --- Stabilization trials (§3.6) ----------------------------------------------------------
 EXIT_LATERAL_STD = 0.05  # m/s, mean 0

@@ -107,8 +107,8 @@ class CollectionProcedure:
         self.baseline: np.ndarray | None = None  # (44,) x_t order, set after the rest phase
         self._rest: list[np.ndarray] = []
         self._pd = SurveyController(plan.target_pdc, plan.gains)
-        self._down = np.asarray(plan.approach_direction, float)  # toward the object
-        self._normal = self._down  # the electrodes' estimate, once in contact
+        self._approach = np.asarray(plan.approach_direction, float)  # toward the object
+        self._normal = self._approach  # the electrodes' estimate, once in contact
         self._v_des = np.zeros(3)
         self._frames_in_phase = 0
         self._count = 0  # settle or out-of-contact counter
@@ -154,9 +154,9 @@ class CollectionProcedure:
             self._start_survey()
         elif self._frames_in_phase > plan.approach_timeout_s * FRAME_HZ:
             self._enter(Phase.RETREAT)
-        v = self._pd.command(pdc, self._down, np.zeros(3))
+        v = self._pd.command(pdc, self._approach, np.zeros(3))
         if pdc < P_THRESH_COUNTS:  # not yet touching: at least the guarded move's speed
-            v = max(float(v @ self._down), plan.approach_speed_min) * self._down
+            v = max(float(v @ self._approach), plan.approach_speed_min) * self._approach
         return v
 
     def _start_survey(self) -> None:
@@ -185,7 +185,7 @@ class CollectionProcedure:
             self._frames_in_phase > plan.retreat_timeout_s * FRAME_HZ
         ):
             self._enter(Phase.DONE)
-        return -plan.retreat_speed * self._down
+        return -plan.retreat_speed * self._approach
 
     @property
     def done(self) -> bool:

@@ -150,6 +150,7 @@ class BioTacModel:
         self._stage2 = lti.Lifted(lti.sum_into(ac, [lti.gain(), resonance, rest, wobble]), K)
         self._x1 = self._stage1.zero_state()
         self._x2 = self._stage2.zero_state()
+        self._creep = np.zeros(NE)  # the skin's crept drag (closure, m)
 
     def _derive(self) -> None:
         """Per-frame constants and buffers (hoisted out of `frame` for speed)."""
@@ -157,7 +158,6 @@ class BioTacModel:
         self._pdc_map = self._pdc_law()
         self._pac_gain = p.pac_sign * p.pac_per_pdc
         self._balloon_rest = -p.balloon_m_per_count * self._balloon  # closure per Pdc count
-        self._creep = np.zeros(NE)  # the skin's crept drag (closure, m): state
         self._creep_keep = float(np.exp(-FRAME_DT / p.drag_creep_tau_s))
         self._creep_gain = p.drag_creep_per_s * p.drag_creep_tau_s
         area_1n = np.pi * float(skin.hertz_radius(1.0)) ** 2
@@ -213,7 +213,7 @@ class BioTacModel:
             s2[1] = self._vib.release()
             s2[3] = 0.0
             closure = p_fluid[:NE] * self._balloon_rest
-            self._creep *= self._creep_keep  # the crept skin relaxes back
+            self._creep *= self._creep_keep  # released, the crept skin relaxes back
             temps = self._thermal.step(0.0, 0.0, 0.0, 0.0, noise[-1])
         if motor.any():  # arm moving (at rest there is no motor vibration)
             s2[0] += self._vib.motor(motor)
@@ -247,17 +247,20 @@ class BioTacModel:
         shift = skin.shear_shift(ft[:NE], e_fn, mu) if shear is None else shear[:NE]
         nrm = _unit_normals(normal[:NE], e_fn)
         closure = skin.gap_closure(point[:NE], nrm, a[:NE], shift, p_fluid[:NE], self._balloon, p)
-        closure += self._drag(skin.skin_drag(point[:NE], shift, p_fluid[:NE], p))
+        moving = mean_speed / (mean_speed + p.texture_speed_onset)  # the skin slides: 1
+        closure += self._drag(skin.skin_drag(point[:NE], shift, p_fluid[:NE], p), moving)
         area = float((a * a).sum()) * self._area_scale
         temps = self._thermal.step(area, mat.effusivity, mean_speed, float(a.max()), noise[-1])
         return closure, temps
 
-    def _drag(self, elastic: np.ndarray) -> np.ndarray:
-        """The skin's drag with its creep: a first-order lag of the elastic drag (time constant
-        drag_creep_tau_s) added at drag_creep_per_s x tau, so that under a steady drag it
-        grows by drag_creep_per_s of the elastic part per second at first (params.py)."""
-        self._creep *= self._creep_keep
-        self._creep += (1.0 - self._creep_keep) * elastic
+    def _drag(self, elastic: np.ndarray, moving: float) -> np.ndarray:
+        """The skin's drag with its creep while the skin slides (`moving` 0..1, the texture's
+        speed ramp): a first-order lag of the elastic drag (time constant drag_creep_tau_s)
+        added at drag_creep_per_s x tau, so that through a steady slide it grows by
+        drag_creep_per_s of the elastic part per second at first (params.py). A stuck skin
+        keeps what it crept; out of contact the creep relaxes."""
+        rate = (1.0 - self._creep_keep) * moving
+        self._creep += rate * (elastic - self._creep)
         return elastic + self._creep_gain * self._creep
 
     def _message(self, contact: ContactState, out: np.ndarray) -> BioTacFrame:

@@ -160,16 +160,16 @@ class BioTacParams:
     # Shear: "tangential forces result in sliding of the skin, causing a distributed pattern of
     # impedance changes in electrodes along the sides of the finger" (SynTouch, Force Sensing;
     # Lin et al., ICRA 2013). The Penn slides (lateral, along the sensor's y) show it: slide
-    # minus hold, the side electrodes 11 and 1 move -268 / +132 counts (median of 60 fingers,
-    # the two fingers mirrored), 14 / 4 -77 / +44, 16 / 6 -50 / +35, the facet and the pad
-    # < 40. Two terms, the local one under the contact and the skin dragged over the core:
+    # minus hold, the side electrodes 11 and 1 move -258 / +128 counts (median of the 60
+    # fingers, the two fingers mirrored), 14 / 4 -77 / +44, 16 / 6 -50 / +35, the facet and the
+    # pad < 40. Two terms, the local one under the contact and the skin dragged over the core:
     # closure (shift . n_i) exp(-|r_i| / drag_length), n_i the electrode's normal, r_i its
     # distance from the contact. Fitted together, replaying the simulated Penn collection's
     # slides turned to slide along y (the arm's shear ~0.23 mm there), with the drag's creep
     # (below): 17 counts RMS over the 19 electrodes against that pattern (the local dipole
-    # alone, tuned 3.5: 78). The gain also
-    # holds what the arm's shear lacks: the real skin slides over the core further than the
-    # contact's stick travel (Penn's forces are unknown, so the two cannot be told apart).
+    # alone, tuned 3.5: 78). The gain also holds what the arm's shear lacks: the real skin
+    # slides over the core further than the contact's stick travel (Penn's forces are unknown,
+    # so the two cannot be told apart).
     dipole_gain: float = 1.0  # leading-side closure / trailing-side opening per shift (fitted)
     dipole_kernel_m: float = 4.5e-3
     drag_gain: float = 3.1  # gap closure per metre of shift along the electrode normal (fitted)
@@ -178,22 +178,25 @@ class BioTacParams:
     # below the Penn load: slid laterally, the slide CSVs' side electrodes 1 and 11 move 26-28
     # counts at ~30 tared Pdc counts (median over the 30 slides), the Penn fingers' ~200 at
     # ~150. So the drag is scaled by min(Pdc / drag_pdc_ref, 1)^drag_pdc_exp, the exponent
-    # fitted to the CSVs' sides on replays of collections at their load and speed (sides 30
-    # counts at 0.25, 20 at 0.5, 47 without the law; the note on issue 12). The training
+    # fitted on replays of CSV-like collections (their load and speed) to the CSVs' 27 counts:
+    # exponent 0.25 reads 30, 0.5 reads 20, no law 47 (the note on issue 12). The training
     # targets (20-80 counts) lie between the two sources. Above the Penn load the drag follows
     # the shear alone: Penn's own fingers (60-227 counts) grow only as Pdc^0.30 (r 0.65).
     drag_pdc_ref: float = 150.0  # tared Pdc counts: the Penn slides' load
     drag_pdc_exp: float = 0.3  # (fitted)
-    # The drag creeps: through every Penn slide (60 of 60 fingers, 1 cm/s at ~142 counts) the
-    # side electrodes' drag jumps at the onset (~100 counts in 0.1-0.6 s) and then grows on,
-    # linearly (46 counts/s over 0.7-2.3 s, 44 over 2.4-4 s; median over fingers), by 0.45 of
-    # the onset's jump per second (median; r 0.59 between the two). A viscoelastic skin over
-    # its fluid: a first-order lag of the elastic drag added at drag_creep_per_s x its time
-    # constant, so it grows by drag_creep_per_s of the elastic drag per second at first. No
+    # The drag creeps while the skin slides: through every Penn slide (60 of 60 fingers, 1 cm/s
+    # at ~142 counts) the side electrodes' drag jumps at the onset (~100 counts in 0.1-0.6 s)
+    # and then grows on, linearly (46 counts/s over 0.7-2.3 s, 44 over 2.4-4 s; median over
+    # fingers), by 0.45 of the onset's jump per second (median; r 0.59 between the two). A
+    # viscoelastic skin over its fluid: a first-order lag of the elastic drag added at
+    # drag_creep_per_s x its time constant, so it grows by drag_creep_per_s of the elastic drag
+    # per second at first, at the texture's speed ramp (0.91 at 1 cm/s: 0.5 x 0.91 = 0.45). No
     # curvature within the 4 s slides, so the time constant is only bounded (>> 4 s; taken 20
-    # s). Not told apart: growth with the distance slid rather than time under load (the
-    # slide CSVs, already sliding at 2-3 cm/s when they start, follow their falling Pdc).
-    drag_creep_per_s: float = 0.45  # growth per second relative to the elastic drag (fitted)
+    # s: beyond 4 s of sliding the growth is its extrapolation). A stuck skin (a hold under a
+    # steady shear) keeps what it crept and creeps no further, for want of a source; growth
+    # with the time under load rather than the sliding is not told apart (the slide CSVs,
+    # already sliding at 2-3 cm/s when they start, follow their falling Pdc).
+    drag_creep_per_s: float = 0.5  # growth per second relative to the elastic drag (fitted)
     drag_creep_tau_s: float = 20.0  # the creep's time constant (bounded only: >> 4 s)
     # The skin bulges outward with fluid pressure where nothing holds it: at an electrode with
     # normal n, by balloon_floor + (1 - balloon_floor) |n_y|^balloon_side_exp of the sides'

@@ -91,9 +91,10 @@ def gap_closure(
 def skin_drag(point: np.ndarray, shift: np.ndarray, p_fluid: np.ndarray, p: BioTacParams
               ) -> np.ndarray:  # fmt: skip
     """Closure d (m) from the skin dragged over the core by the shear (row i: electrode i):
-    the gap closes over every electrode whose normal points along the shift, fading with its
-    distance from the contact (the finger's sides by the tip) and growing with the load below
-    the Penn load (params.py `drag_*`); its instantaneous (elastic) part."""
+    the gap closes over every electrode whose normal points along the shift and opens where it
+    points against it, fading with its distance from the contact (the finger's sides by the
+    tip) and growing with the load below the Penn load (params.py `drag_*`); its instantaneous
+    (elastic) part, which the sensor's creep follows (biotac.py)."""
     rel = ELECTRODE_POSITIONS_M - point
     drag = (ELECTRODE_NORMALS * shift) @ _ONES3 * p.drag_gain
     drag *= np.exp(np.sqrt((rel * rel) @ _ONES3) * (-1.0 / p.drag_length_m))

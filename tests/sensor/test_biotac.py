@@ -275,8 +275,8 @@ def test_shear_loads_the_leading_side():
     back = _tared_electrodes(BioTacModel(10), fn=1.0, ft=(-0.6, 0, 0))  # core pushed to +x
     fwd = _tared_electrodes(BioTacModel(10), fn=1.0, ft=(0.6, 0, 0))
     lead, trail = [E[7], E[8], E[9], E[10]], [E[18], E[19], E[5], E[15]]
-    assert np.all(back[lead] < base[lead] - 5) and np.all(back[trail] > base[trail] + 2)
-    assert np.all(fwd[lead] > base[lead] + 5) and np.all(fwd[trail] < base[trail] - 2)
+    assert np.all(back[lead] < base[lead] - 5) and np.all(back[trail] > base[trail] + 4)
+    assert np.all(fwd[lead] > base[lead] + 5) and np.all(fwd[trail] < base[trail] - 4)
     side = _tared_electrodes(BioTacModel(10), fn=1.0, ft=(0, -0.6, 0))  # leading side: +y
     plus_y = [n for n in range(1, 20) if ELECTRODE_POSITIONS_MM[n - 1, 1] > 3]
     minus_y = [n for n in range(1, 20) if ELECTRODE_POSITIONS_MM[n - 1, 1] < -3]
@@ -285,13 +285,13 @@ def test_shear_loads_the_leading_side():
 
 def test_a_lateral_shear_drags_the_skin_along_the_finger_sides():
     """The Penn slides' pattern (lateral, slide minus hold): the side electrodes by the tip move
-    most, closing on the leading side (11: -268 counts) and opening on the trailing one (1:
-    +132), less and less toward the base (14 / 4, 16 / 6); the facet and the pad barely move."""
+    most, closing on the leading side (11: -258 counts) and opening on the trailing one (1:
+    +128), less and less toward the base (14 / 4, 16 / 6); the facet and the pad barely move."""
     kw = {"fn": 1.2, "point": TIP, "normal": (-0.5, 0.0, 0.866)}
     held = _tared_electrodes(BioTacModel(9), shear=(0.0, 0.0, 0.0), **kw)
     moved = _tared_electrodes(BioTacModel(9), shear=(0.0, 0.23e-3, 0.0), **kw) - held
     lead, trail = moved[[E[n] for n in (11, 14, 16)]], moved[[E[n] for n in (1, 4, 6)]]
-    assert lead[0] < -100 and trail[0] > 50  # Penn: -268 and +132
+    assert lead[0] < -100 and trail[0] > 50  # Penn: -258 and +128
     assert lead[0] < lead[1] < lead[2] < 0 < trail[2] < trail[1] < trail[0]
     assert np.all(moved[[E[n] for n in range(12, 16)]] < 0)
     assert np.all(moved[[E[n] for n in range(2, 6)]] > 0)
@@ -301,32 +301,37 @@ def test_a_lateral_shear_drags_the_skin_along_the_finger_sides():
 
 def test_a_light_slide_drags_the_sides_much_less_than_the_shear_alone_would():
     """Sliding laterally at the slide CSVs' load (~30 tared Pdc counts) the side electrodes 1
-    and 11 move 26-28 counts (median of 30 slides), at the Penn load (~150) ~200: a drop of
-    7x, where the Mindlin shear alone (its stick travel ~Fn^(2/3)) would shrink 3x."""
+    and 11 move 26-28 counts (median of 30 slides), at the Penn load (~150) ~200: 7x less.
+    The Mindlin shear alone (its stick travel ~Fn^(2/3)) shrinks them 2.7x at this contact,
+    the fitted load law 4.2x (its exponent fitted where the CSV-like slides read 27)."""
     kw = {"point": TIP, "normal": (-0.5, 0.0, 0.866)}
     sides = []
     for fn in (0.35, 1.6):
         held = _tared_electrodes(BioTacModel(9), **kw, fn=fn)
         slid = _tared_electrodes(BioTacModel(9), **kw, fn=fn, ft=(0.0, -CORK.friction * fn, 0.0))
         sides.append(np.abs(slid - held)[[E[1], E[11]]].mean())
-    assert 0.05 < sides[0] / sides[1] < 0.25
+    assert 0.15 < sides[0] / sides[1] < 0.3  # no law: 0.37; exponent 1: 0.09
 
 
-def test_a_steady_drag_creeps_on_as_through_the_penn_slides():
+def test_a_sliding_skin_s_drag_creeps_on_as_through_the_penn_slides():
     """Through every Penn slide the side electrodes' drag jumps at the onset (~100 counts) and
-    grows on by ~46 counts/s (0.45 of the jump per second, linear over 4 s); a hold without
-    shear does not creep, and the crept skin relaxes once the contact is gone."""
+    grows on by ~46 counts/s (0.45 of the jump per second, linear over 4 s). A stuck skin under
+    the same shear keeps what it crept and creeps no further; a hold without shear does not
+    creep; released, the crept skin relaxes."""
     kw = {"point": TIP, "normal": (-0.5, 0.0, 0.866), "fn": 1.4}
+    shear, sliding = (0.0, 0.23e-3, 0.0), (0.0, 0.01, 0.0)
     model = BioTacModel(9)
     held = run(model, [contact(i, **kw) for i in range(230)])["E"]
     assert np.abs(held[-10:].mean(axis=0) - held[20:30].mean(axis=0)).max() < 2.0
-    slid = run(model, [contact(i, shear=(0.0, 0.23e-3, 0.0), **kw) for i in range(230)])["E"]
-    side = slid[:, E[11]] - held[-10:, E[11]].mean()
-    jump, grown = side[20:30].mean(), side[-10:].mean()
+    rest = held[-10:, E[11]].mean()
+    slid = run(model, [contact(i, shear=shear, v=sliding, **kw) for i in range(230)])["E"]
+    jump, grown = slid[20:30, E[11]].mean() - rest, slid[-10:, E[11]].mean() - rest
     assert jump < -50 and 0.5 < (grown - jump) / jump < 1.5  # 2 s: Penn 0.9
+    stuck = run(model, [contact(i, shear=shear, **kw) for i in range(200)])["E"][:, E[11]]
+    assert abs(stuck[-10:].mean() - stuck[:10].mean()) < 3.0 and stuck.mean() - rest < jump
     run(model, [contact(i) for i in range(3000)])  # 30 s out of contact
-    back = run(model, [contact(i, shear=(0.0, 0.23e-3, 0.0), **kw) for i in range(30)])["E"]
-    again = back[20:30, E[11]].mean() - held[-10:, E[11]].mean()
+    back = run(model, [contact(i, shear=shear, **kw) for i in range(30)])["E"]
+    again = back[20:30, E[11]].mean() - rest
     assert grown + 0.5 * (jump - grown) < again < 0.8 * jump  # relaxed, the most of it
 
 

@@ -43,10 +43,11 @@ def _degrees(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.mark.parametrize("fn", [0.5, 1.4, 10.0])
-def test_a_contact_centred_on_the_tip_facet_is_estimated_within_a_degree(fn: float) -> None:
+def test_a_contact_centred_on_the_tip_facet_is_estimated_within_1_5_degrees(fn: float) -> None:
     """Unsheared or sheared toward the tip (away from the pad): the facet's electrodes carry
-    the estimate; the skin's drag (sensor/skin.py) closes electrodes 1 and 11 by the tip a
-    little, and the pad electrode responds a fifth of the facet's most at most."""
+    the estimate. The pad electrode, which barely balloons (sensor/params.py balloon_floor),
+    is pressed a little, at most a fifth of the facet's most; sheared, the skin's drag closes
+    electrodes 1 and 11 by the tip a little."""
     for shear in (0.0, 0.8e-3):
         estimate, responses = _settled(fn, shear * TOWARD_TIP)
         assert _degrees(estimate, FACET) < 1.5
