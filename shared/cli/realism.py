@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from slipguard.config.files import STABILIZATION_TARGET_PDC
+from slipguard.config.files import SIM_TO_REAL_COLLECTIONS, STABILIZATION_TARGET_PDC
 
 BASELINE = Path("docs") / "report" / "realism" / "realism.json"
 
@@ -56,9 +56,18 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--train-dataset",
         type=Path,
-        help="sim-to-real: the simulated dataset the models learn from (default: a collection "
-        "at the loads the served models of the demo and the campaigns learn, "
+        action="append",
+        help="sim-to-real: a simulated dataset the models learn from; repeat it for the spread "
+        "over datasets (default: --collections collections at the loads the served models of "
+        "the demo and the campaigns learn, "
         f"{min(STABILIZATION_TARGET_PDC):g}-{max(STABILIZATION_TARGET_PDC):g} tared counts)",
+    )
+    p.add_argument(
+        "--collections",
+        type=int,
+        default=SIM_TO_REAL_COLLECTIONS,
+        help="sim-to-real: how many such collections (seeds 0..n-1) the models learn from in "
+        "turn, for the figures' spread over which trials they see (default %(default)s)",
     )
     p.add_argument("--real", type=Path, help="real recordings (default: ../shared/data/real)")
     p.add_argument("--out", type=Path, default=Path("runs/realism"), help="report directory")
@@ -95,33 +104,56 @@ def _baseline(args: argparse.Namespace) -> tuple[Path, dict] | None:
 
 
 def _sim_to_real(args: argparse.Namespace, real: list, tmp: Path) -> str:
-    """The sim-to-real section (and sim_to_real.json in the report directory)."""
+    """The sim-to-real section (and sim_to_real.json, sim_to_real_collections.json)."""
     import json
 
-    from slipguard.config.files import SIM_TO_REAL_COLLECT
-    from slipguard.data.dataset import read_manifest
     from slipguard.errors import UserError
     from slipguard.experiments import sim_to_real as s2r
-    from slipguard.experiments.collect import collect
     from slipguard.predictor.runtime import load_registry
     from slipguard.sensor.realism import json_safe
 
-    loads = None
+    loads, names = None, ["--models"]
     if args.models is not None:
-        models = load_registry(args.models)
-        if not models:
+        models = [load_registry(args.models)]
+        if not models[0]:
             raise UserError(f"--models {args.models}: no models in that registry")
     else:
-        train = args.train_dataset
-        if train is None:  # what the served models learn from, collected for this report
-            train = tmp / "sim-to-real-collect"
-            collect(train, config=SIM_TO_REAL_COLLECT)
-        loads = read_manifest(train).get("config", {}).get("target_pdc")
-        models = s2r.train_models(train, seed=args.seed, n_jobs=args.n_jobs)
-    scores = s2r.score_files(models, real)
+        datasets = args.train_dataset or _collections(args.collections, tmp)
+        names = [d.name for d in datasets]
+        loads = _loads(datasets[0])
+        models = [s2r.train_models(d, seed=args.seed, n_jobs=args.n_jobs) for d in datasets]
+    runs = [s2r.score_files(m, real) for m in models]
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "sim_to_real.json").write_text(json.dumps(json_safe(s2r.payload(scores)), indent=1))
-    return s2r.sim_to_real_markdown(models, scores, loads)
+    payload = json_safe(s2r.payload(runs[0]))
+    (args.out / "sim_to_real.json").write_text(json.dumps(payload, indent=1))
+    spread = ""
+    if len(runs) > 1:
+        model_names = [m.name for m in models[0]]
+        per_run = json_safe(s2r.runs_payload(runs, model_names, names))
+        (args.out / "sim_to_real_collections.json").write_text(json.dumps(per_run, indent=1))
+        spread = s2r.spread_markdown(runs, model_names, names)
+    return s2r.sim_to_real_markdown(models[0], runs[0], loads, spread)
+
+
+def _collections(n: int, tmp: Path) -> list[Path]:
+    """`n` sim-to-real collections (seeds 0..n-1) for this report, removed with it."""
+    from slipguard.config.files import SIM_TO_REAL_COLLECT
+    from slipguard.errors import UserError
+    from slipguard.experiments.collect import collect
+
+    if n < 1:
+        raise UserError(f"--collections {n}: must be at least 1")
+    out = []
+    for seed in range(n):
+        out.append(tmp / f"sim-to-real-collect-seed{seed}")
+        collect(out[-1], seed=seed, config=SIM_TO_REAL_COLLECT)
+    return out
+
+
+def _loads(dataset: Path) -> list[float] | None:
+    from slipguard.data.dataset import read_manifest
+
+    return read_manifest(dataset).get("config", {}).get("target_pdc")
 
 
 def run(args: argparse.Namespace) -> int:

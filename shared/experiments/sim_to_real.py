@@ -242,6 +242,82 @@ def target_lines(penn: Sequence[FileScore], models: Sequence[str]) -> list[str]:
     ]
 
 
+def _median_range(values: Sequence[float]) -> str:
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return "–"
+    return f"{_pct(float(np.median(v)))} [{_pct(float(v.min()))}, {_pct(float(v.max()))}]"
+
+
+def run_figures(runs: Sequence[Sequence[FileScore]], model: str, source: str
+                ) -> tuple[list[float], list[float]]:  # fmt: skip
+    """(false alarms, hits) of `model` on `source`, pooled over its files, one per run."""
+    fa, hits = [], []
+    for scores in runs:
+        c = pooled([s for s in scores if s.source == source], model)
+        fa.append(c.false_alarms)
+        hits.append(c.hits)
+    return fa, hits
+
+
+def spread_table(runs: Sequence[Sequence[FileScore]], models: Sequence[str]) -> str:
+    """Markdown: per model and source, the pooled false alarms and hits as median [min, max]
+    over the runs (each run: the models learnt from one simulated collection)."""
+    sources = list(dict.fromkeys(s.source for s in runs[0]))
+    header = ["model", "source", "false alarms (hold)", "hits (slide)"]
+    rows = []
+    for model in models:
+        for source in sources:
+            fa, hits = run_figures(runs, model, source)
+            rows.append([model, source, _median_range(fa), _median_range(hits)])
+    return md_table(header, rows)
+
+
+def spread_lines(runs: Sequence[Sequence[FileScore]], models: Sequence[str]) -> list[str]:
+    """The issue's targets for the default detector on Penn, on the median over the runs."""
+    if DETECTOR not in models:
+        return [f"Targets not checked: no {DETECTOR} model."]
+    fa, hits = (float(np.nanmedian(v)) for v in run_figures(runs, DETECTOR, PENN))
+    return [
+        f"- hold false alarms {_pct(fa)} (target <= {_pct(HOLD_FA_MAX)}): "
+        f"**{_met(fa <= HOLD_FA_MAX)}**",
+        f"- slide hits {_pct(hits)} (target >= {_pct(SLIDE_HIT_MIN)}): "
+        f"**{_met(hits >= SLIDE_HIT_MIN)}**",
+    ]
+
+
+def spread_markdown(runs: Sequence[Sequence[FileScore]], models: Sequence[str],
+                    names: Sequence[str]) -> str:  # fmt: skip
+    """The section over several simulated collections (`names`: one per run)."""
+    return "\n".join([
+        f"### Over {len(runs)} simulated collections\n",
+        f"The same models learnt from each of {', '.join(names)} in turn (the same collection "
+        "settings, other seeds: other rotations, speeds and directions), scored on the same "
+        "real files. Cells: the pooled figure, median [min, max] over the collections. The "
+        "figures of one collection above are one draw of these.\n",
+        f"Targets for {DETECTOR} on the Penn recordings, on the median:\n",
+        *spread_lines(runs, models),
+        "",
+        spread_table(runs, models) + "\n",
+    ])  # fmt: skip
+
+
+def runs_payload(runs: Sequence[Sequence[FileScore]], models: Sequence[str],
+                 names: Sequence[str]) -> list[dict]:  # fmt: skip
+    """Machine-readable figures per run (sim_to_real_collections.json): pooled per source."""
+    out = []
+    for name, scores in zip(names, runs, strict=True):
+        row: dict = {"collection": name}
+        for model in models:
+            row[model] = {}
+            for source in dict.fromkeys(s.source for s in scores):
+                c = pooled([s for s in scores if s.source == source], model)
+                row[model][source] = {"false_alarms": c.false_alarms, "hits": c.hits}
+        out.append(row)
+    return out
+
+
 def _dataset_note(models: Sequence[SlipModel], loads: Sequence[float] | None) -> str:
     card = models[0].card.training
     where = Path(card.dataset.path).name  # a name, not a machine's (temporary) path
@@ -260,10 +336,14 @@ def _dataset_note(models: Sequence[SlipModel], loads: Sequence[float] | None) ->
 
 
 def sim_to_real_markdown(
-    models: Sequence[SlipModel], scores: Sequence[FileScore], loads: Sequence[float] | None = None
+    models: Sequence[SlipModel],
+    scores: Sequence[FileScore],
+    loads: Sequence[float] | None = None,
+    spread: str = "",
 ) -> str:
     """The report section: targets, the summary per model and source, and one table per source;
-    `loads`, the training collection's target pressures, named in its first line."""
+    `loads`, the training collection's target pressures, named in its first line; `spread`,
+    the section over several collections (`spread_markdown`), after the summary."""
     names = [m.name for m in models]
     by_source: dict[str, list[FileScore]] = {}
     for s in scores:
@@ -279,6 +359,8 @@ def sim_to_real_markdown(
         "",
         summary_table(by_source, names) + "\n",
     ]
+    if spread:
+        parts.append(spread)
     for source, rows in by_source.items():
         note = " (no evidence: always-slip scores " + _pct(always_slip(rows)) + ")"
         parts += [f"### {source} per file{note if source == SLIDE else ''}\n",

@@ -173,11 +173,17 @@ def test_cli_help_explains():
 
 
 def test_realism_report_on_simulated_and_real(dataset, tmp_path, real_root):
+    """Two training datasets (here the same one twice): the sim-to-real figures of the first,
+    and their spread over both, which the same data and seed make a single value."""
     result = run_cli("realism", "--dataset", str(dataset), "--train-dataset", str(dataset),
-                     "--real", str(real_root), "--out", str(tmp_path / "r"))  # fmt: skip
+                     "--train-dataset", str(dataset), "--real", str(real_root),
+                     "--out", str(tmp_path / "r"))  # fmt: skip
     assert result.returncode == 0, result.stderr
     text = (tmp_path / "r" / "realism.md").read_text()
     assert "simulated trials at 50 tared counts (dataset" in text  # the training loads named
+    assert "### Over 2 simulated collections" in text
+    runs = json.loads((tmp_path / "r" / "sim_to_real_collections.json").read_text())
+    assert len(runs) == 2 and runs[0] == runs[1] | {"collection": runs[0]["collection"]}
     assert "pac_rest_frame_std" in text and "| sim" in text.replace("sim median", "| sim")
     assert "minus in `docs/report/realism/realism.json`" in text  # the checkout's, no machine path
     for png in ("traces_sim.png", "compare_penn-haptics.png", "compare_biotac-slide.png"):

@@ -79,6 +79,36 @@ def test_markdown_reports_targets_and_labels_no_evidence(
         assert m.name in text
 
 
+def _score(source: str, fa: tuple[int, int], hits: tuple[int, int]) -> s2r.FileScore:
+    counts = s2r.Counts(hold_called=fa[0], hold=fa[1], slide_called=hits[0], slide=hits[1])
+    return s2r.FileScore(source, f"{source}-file", {s2r.DETECTOR: counts})
+
+
+def test_the_spread_over_collections_is_the_median_and_range_of_the_pooled_figures() -> None:
+    """Three runs (one simulated collection each) on two Penn files and a slide CSV: each
+    run's figure is pooled over its files first, then median [min, max] over the runs."""
+    runs = [
+        [_score(s2r.PENN, (1, 10), (3, 10)), _score(s2r.PENN, (0, 10), (1, 10)),
+         _score(s2r.SLIDE, (0, 0), (9, 10))],
+        [_score(s2r.PENN, (4, 10), (10, 10)), _score(s2r.PENN, (2, 10), (8, 10)),
+         _score(s2r.SLIDE, (0, 0), (10, 10))],
+        [_score(s2r.PENN, (0, 10), (5, 10)), _score(s2r.PENN, (0, 10), (7, 10)),
+         _score(s2r.SLIDE, (0, 0), (5, 10))],
+    ]  # fmt: skip
+    fa, hits = s2r.run_figures(runs, s2r.DETECTOR, s2r.PENN)
+    assert fa == [0.05, 0.3, 0.0] and hits == [0.2, 0.9, 0.6]
+    table = s2r.spread_table(runs, [s2r.DETECTOR])
+    assert "| 5.0% [0.0%, 30.0%] | 60.0% [20.0%, 90.0%] |" in table  # Penn
+    assert "| – | 90.0% [50.0%, 100.0%] |" in table  # the CSV: no hold frames
+    lines = s2r.spread_lines(runs, [s2r.DETECTOR])
+    assert "false alarms 5.0%" in lines[0] and lines[0].endswith("**met**")
+    assert "hits 60.0%" in lines[1] and lines[1].endswith("**NOT met**")
+    text = s2r.spread_markdown(runs, [s2r.DETECTOR], ["a", "b", "c"])
+    assert text.startswith("### Over 3 simulated collections") and "each of a, b, c" in text
+    per_run = s2r.runs_payload(runs, [s2r.DETECTOR], ["a", "b", "c"])
+    assert per_run[1][s2r.DETECTOR][s2r.PENN] == {"false_alarms": 0.3, "hits": 0.9}
+
+
 def test_targets_need_the_default_detector(models: list[SlipModel], real: list[Trial]) -> None:
     assert s2r.DETECTOR in {m.name for m in models}
     penn = [s for s in s2r.score_files(models, real) if s.source == s2r.PENN]
