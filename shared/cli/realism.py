@@ -45,7 +45,8 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
             "on a simulated dataset and on each source of real recordings in ../shared/data/real"
             ", with verdicts and the change since a baseline, then trains the default models on "
             "the simulated data and reports their false alarms and hits on the real recordings. "
-            "Writes realism.md, realism.json, sim_to_real.json and trace plots like Fig. 3."
+            "Writes realism.md, realism.json, sim_to_real.json (and, over several training "
+            "collections, sim_to_real_collections.json) and trace plots like Fig. 3."
         ),
     )
     p.add_argument(
@@ -57,17 +58,19 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         "--train-dataset",
         type=Path,
         action="append",
-        help="sim-to-real: a simulated dataset the models learn from; repeat it for the spread "
-        "over datasets (default: --collections collections at the loads the served models of "
-        "the demo and the campaigns learn, "
+        help="sim-to-real: a simulated dataset the models learn from; repeat it for the "
+        "figures' spread over datasets (default: N collections, --collections, at the loads "
+        "the served models of the demo and the campaigns learn, "
         f"{min(STABILIZATION_TARGET_PDC):g}-{max(STABILIZATION_TARGET_PDC):g} tared counts)",
     )
     p.add_argument(
         "--collections",
-        type=int,
+        type=_at_least_one,
         default=SIM_TO_REAL_COLLECTIONS,
-        help="sim-to-real: how many such collections (seeds 0..n-1) the models learn from in "
-        "turn, for the figures' spread over which trials they see (default %(default)s)",
+        metavar="N",
+        help="sim-to-real without --train-dataset or --models: the number of simulated "
+        "collections (224 trials each, seeds 0..N-1) the models learn from in turn; the report "
+        "adds their figures' median [min, max] (default %(default)s; each adds ~2 min)",
     )
     p.add_argument("--real", type=Path, help="real recordings (default: ../shared/data/real)")
     p.add_argument("--out", type=Path, default=Path("runs/realism"), help="report directory")
@@ -93,6 +96,17 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)  # fmt: skip
 
 
+def _at_least_one(text: str) -> int:
+    """argparse type: an int >= 1 (checked before any work)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n}: must be at least 1")
+    return n
+
+
 def _baseline(args: argparse.Namespace) -> tuple[Path, dict] | None:
     """The baseline file and its payload, read once, before any work (a bad one fails there)."""
     from slipguard.sensor.realism import read_baseline
@@ -104,7 +118,8 @@ def _baseline(args: argparse.Namespace) -> tuple[Path, dict] | None:
 
 
 def _sim_to_real(args: argparse.Namespace, real: list, tmp: Path) -> str:
-    """The sim-to-real section (and sim_to_real.json, sim_to_real_collections.json)."""
+    """The sim-to-real section (and sim_to_real.json; over several training collections also
+    sim_to_real_collections.json, which a single one removes from the report directory)."""
     import json
 
     from slipguard.errors import UserError
@@ -112,37 +127,41 @@ def _sim_to_real(args: argparse.Namespace, real: list, tmp: Path) -> str:
     from slipguard.predictor.runtime import load_registry
     from slipguard.sensor.realism import json_safe
 
-    loads, names = None, ["--models"]
+    loads, how = None, ""
     if args.models is not None:
         models = [load_registry(args.models)]
         if not models[0]:
             raise UserError(f"--models {args.models}: no models in that registry")
+        names = [str(args.models)]
     else:
-        datasets = args.train_dataset or _collections(args.collections, tmp)
-        names = [d.name for d in datasets]
+        if args.train_dataset:
+            datasets, names = args.train_dataset, [str(d) for d in args.train_dataset]
+        else:
+            datasets = _collections(args.collections, tmp)
+            names = [d.name for d in datasets]
+            how = " (one collection's settings, other seeds: other rotations, speeds, directions)"
         loads = _loads(datasets[0])
         models = [s2r.train_models(d, seed=args.seed, n_jobs=args.n_jobs) for d in datasets]
     runs = [s2r.score_files(m, real) for m in models]
     args.out.mkdir(parents=True, exist_ok=True)
     payload = json_safe(s2r.payload(runs[0]))
     (args.out / "sim_to_real.json").write_text(json.dumps(payload, indent=1))
-    spread = ""
-    if len(runs) > 1:
-        model_names = [m.name for m in models[0]]
-        per_run = json_safe(s2r.runs_payload(runs, model_names, names))
-        (args.out / "sim_to_real_collections.json").write_text(json.dumps(per_run, indent=1))
-        spread = s2r.spread_markdown(runs, model_names, names)
+    per_run = args.out / "sim_to_real_collections.json"
+    per_run.unlink(missing_ok=True)  # a previous report's, not this one's
+    if len(runs) == 1:
+        return s2r.sim_to_real_markdown(models[0], runs[0], loads)
+    model_names = [m.name for m in models[0]]
+    figures = json_safe(s2r.collections_payload(runs, model_names, names))
+    per_run.write_text(json.dumps(figures, indent=1))
+    spread = s2r.collection_markdown(runs, model_names, names, how)
     return s2r.sim_to_real_markdown(models[0], runs[0], loads, spread)
 
 
 def _collections(n: int, tmp: Path) -> list[Path]:
     """`n` sim-to-real collections (seeds 0..n-1) for this report, removed with it."""
     from slipguard.config.files import SIM_TO_REAL_COLLECT
-    from slipguard.errors import UserError
     from slipguard.experiments.collect import collect
 
-    if n < 1:
-        raise UserError(f"--collections {n}: must be at least 1")
     out = []
     for seed in range(n):
         out.append(tmp / f"sim-to-real-collect-seed{seed}")
@@ -151,6 +170,7 @@ def _collections(n: int, tmp: Path) -> list[Path]:
 
 
 def _loads(dataset: Path) -> list[float] | None:
+    """The target pressures a dataset was collected at (its manifest's), if it says."""
     from slipguard.data.dataset import read_manifest
 
     return read_manifest(dataset).get("config", {}).get("target_pdc")

@@ -202,7 +202,7 @@ def file_table(scores: Sequence[FileScore], models: Sequence[str]) -> str:
     return md_table(header, rows)
 
 
-def _spread(scores: Sequence[FileScore], model: str, attr: str) -> str:
+def _file_range(scores: Sequence[FileScore], model: str, attr: str) -> str:
     values = np.array([getattr(s.counts[model], attr) for s in scores], dtype=np.float64)
     values = values[np.isfinite(values)]
     return f"{_pct(values.min())}..{_pct(values.max())}" if len(values) else "–"
@@ -218,9 +218,9 @@ def summary_table(by_source: dict[str, list[FileScore]], models: Sequence[str]) 
             hits = _pct(c.hits)
             if source == SLIDE:
                 hits += f" (no evidence: always-slip scores {_pct(always_slip(scores))})"
-            fa_range = _spread(scores, model, "false_alarms")
+            fa_range = _file_range(scores, model, "false_alarms")
             rows.append([model, source, _pct(c.false_alarms), fa_range, hits,
-                         _spread(scores, model, "hits")])  # fmt: skip
+                         _file_range(scores, model, "hits")])  # fmt: skip
     return md_table(header, rows)
 
 
@@ -242,17 +242,26 @@ def target_lines(penn: Sequence[FileScore], models: Sequence[str]) -> list[str]:
     ]
 
 
+def _finite_median(values: Sequence[float]) -> float:
+    """Median of the finite values (NaN if none; with two, their midpoint)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if len(v) else math.nan
+
+
 def _median_range(values: Sequence[float]) -> str:
+    """The finite values' median [min, max] as percentages ("–" if none)."""
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
     if not len(v):
         return "–"
-    return f"{_pct(float(np.median(v)))} [{_pct(float(v.min()))}, {_pct(float(v.max()))}]"
+    return f"{_pct(_finite_median(v))} [{_pct(float(v.min()))}, {_pct(float(v.max()))}]"
 
 
-def run_figures(runs: Sequence[Sequence[FileScore]], model: str, source: str
-                ) -> tuple[list[float], list[float]]:  # fmt: skip
-    """(false alarms, hits) of `model` on `source`, pooled over its files, one per run."""
+def collection_figures(runs: Sequence[Sequence[FileScore]], model: str, source: str
+                       ) -> tuple[list[float], list[float]]:  # fmt: skip
+    """(false alarms, hits) of `model` on `source`, pooled over its files, one per run (a run:
+    the models learnt from one simulated collection, scored on the real files)."""
     fa, hits = [], []
     for scores in runs:
         c = pooled([s for s in scores if s.source == source], model)
@@ -261,24 +270,26 @@ def run_figures(runs: Sequence[Sequence[FileScore]], model: str, source: str
     return fa, hits
 
 
-def spread_table(runs: Sequence[Sequence[FileScore]], models: Sequence[str]) -> str:
+def collection_table(runs: Sequence[Sequence[FileScore]], models: Sequence[str]) -> str:
     """Markdown: per model and source, the pooled false alarms and hits as median [min, max]
-    over the runs (each run: the models learnt from one simulated collection)."""
+    over the runs."""
     sources = list(dict.fromkeys(s.source for s in runs[0]))
     header = ["model", "source", "false alarms (hold)", "hits (slide)"]
     rows = []
     for model in models:
         for source in sources:
-            fa, hits = run_figures(runs, model, source)
+            fa, hits = collection_figures(runs, model, source)
             rows.append([model, source, _median_range(fa), _median_range(hits)])
     return md_table(header, rows)
 
 
-def spread_lines(runs: Sequence[Sequence[FileScore]], models: Sequence[str]) -> list[str]:
+def collection_lines(runs: Sequence[Sequence[FileScore]], models: Sequence[str]) -> list[str]:
     """The issue's targets for the default detector on Penn, on the median over the runs."""
     if DETECTOR not in models:
         return [f"Targets not checked: no {DETECTOR} model."]
-    fa, hits = (float(np.nanmedian(v)) for v in run_figures(runs, DETECTOR, PENN))
+    if not any(s.source == PENN for scores in runs for s in scores):
+        return ["Targets not checked: no Penn recordings."]
+    fa, hits = (_finite_median(v) for v in collection_figures(runs, DETECTOR, PENN))
     return [
         f"- hold false alarms {_pct(fa)} (target <= {_pct(HOLD_FA_MAX)}): "
         f"**{_met(fa <= HOLD_FA_MAX)}**",
@@ -287,24 +298,24 @@ def spread_lines(runs: Sequence[Sequence[FileScore]], models: Sequence[str]) -> 
     ]
 
 
-def spread_markdown(runs: Sequence[Sequence[FileScore]], models: Sequence[str],
-                    names: Sequence[str]) -> str:  # fmt: skip
-    """The section over several simulated collections (`names`: one per run)."""
+def collection_markdown(runs: Sequence[Sequence[FileScore]], models: Sequence[str],
+                        names: Sequence[str], how: str = "") -> str:  # fmt: skip
+    """The section over several training datasets (`names`: one per run; `how`: how they
+    differ, e.g. the seeds of one collection's settings)."""
     return "\n".join([
         f"### Over {len(runs)} simulated collections\n",
-        f"The same models learnt from each of {', '.join(names)} in turn (the same collection "
-        "settings, other seeds: other rotations, speeds and directions), scored on the same "
-        "real files. Cells: the pooled figure, median [min, max] over the collections. The "
-        "figures of one collection above are one draw of these.\n",
+        f"The same models learnt from each of {', '.join(names)} in turn{how}, scored on the "
+        "same real files. Cells: the pooled figure, median [min, max] over the collections. "
+        "The figures of the one collection above are one draw of these.\n",
         f"Targets for {DETECTOR} on the Penn recordings, on the median:\n",
-        *spread_lines(runs, models),
+        *collection_lines(runs, models),
         "",
-        spread_table(runs, models) + "\n",
+        collection_table(runs, models) + "\n",
     ])  # fmt: skip
 
 
-def runs_payload(runs: Sequence[Sequence[FileScore]], models: Sequence[str],
-                 names: Sequence[str]) -> list[dict]:  # fmt: skip
+def collections_payload(runs: Sequence[Sequence[FileScore]], models: Sequence[str],
+                        names: Sequence[str]) -> list[dict]:  # fmt: skip
     """Machine-readable figures per run (sim_to_real_collections.json): pooled per source."""
     out = []
     for name, scores in zip(names, runs, strict=True):
@@ -343,7 +354,7 @@ def sim_to_real_markdown(
 ) -> str:
     """The report section: targets, the summary per model and source, and one table per source;
     `loads`, the training collection's target pressures, named in its first line; `spread`,
-    the section over several collections (`spread_markdown`), after the summary."""
+    the section over several collections (`collection_markdown`), after the summary."""
     names = [m.name for m in models]
     by_source: dict[str, list[FileScore]] = {}
     for s in scores:

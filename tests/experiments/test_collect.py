@@ -173,17 +173,29 @@ def test_cli_help_explains():
 
 
 def test_realism_report_on_simulated_and_real(dataset, tmp_path, real_root):
-    """Two training datasets (here the same one twice): the sim-to-real figures of the first,
-    and their spread over both, which the same data and seed make a single value."""
+    """Two training datasets (the same trials under two names): the sim-to-real figures of
+    the first, and the section over both, whose first run pools sim_to_real.json's files."""
+    import shutil
+
+    twin = tmp_path / "twin"
+    shutil.copytree(dataset, twin)
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "sim_to_real_collections.json").write_text("stale")
     result = run_cli("realism", "--dataset", str(dataset), "--train-dataset", str(dataset),
-                     "--train-dataset", str(dataset), "--real", str(real_root),
+                     "--train-dataset", str(twin), "--real", str(real_root),
                      "--out", str(tmp_path / "r"))  # fmt: skip
     assert result.returncode == 0, result.stderr
     text = (tmp_path / "r" / "realism.md").read_text()
     assert "simulated trials at 50 tared counts (dataset" in text  # the training loads named
     assert "### Over 2 simulated collections" in text
     runs = json.loads((tmp_path / "r" / "sim_to_real_collections.json").read_text())
-    assert len(runs) == 2 and runs[0] == runs[1] | {"collection": runs[0]["collection"]}
+    assert [r["collection"] for r in runs] == [str(dataset), str(twin)]
+    files = json.loads((tmp_path / "r" / "sim_to_real.json").read_text())
+    model = next(k for k in runs[0] if k != "collection")
+    penn = [f[model] for f in files.values() if f["source"] == "penn-haptics"]
+    hits = sum(f["hits"] * f["slide_frames"] for f in penn) / sum(f["slide_frames"] for f in penn)
+    assert runs[0][model]["penn-haptics"]["hits"] == pytest.approx(hits)
+    assert runs[1] == runs[0] | {"collection": str(twin)}  # the same trials, the same figures
     assert "pac_rest_frame_std" in text and "| sim" in text.replace("sim median", "| sim")
     assert "minus in `docs/report/realism/realism.json`" in text  # the checkout's, no machine path
     for png in ("traces_sim.png", "compare_penn-haptics.png", "compare_biotac-slide.png"):

@@ -85,28 +85,33 @@ def _score(source: str, fa: tuple[int, int], hits: tuple[int, int]) -> s2r.FileS
 
 
 def test_the_spread_over_collections_is_the_median_and_range_of_the_pooled_figures() -> None:
-    """Three runs (one simulated collection each) on two Penn files and a slide CSV: each
-    run's figure is pooled over its files first, then median [min, max] over the runs."""
+    """Three runs (one simulated collection each) on two Penn files of unequal length and a
+    slide CSV: each run's figure is pooled over its files first (frames, not file shares),
+    then median [min, max] over the runs; a median over the six files would differ."""
     runs = [
-        [_score(s2r.PENN, (1, 10), (3, 10)), _score(s2r.PENN, (0, 10), (1, 10)),
+        [_score(s2r.PENN, (1, 10), (3, 10)), _score(s2r.PENN, (0, 30), (5, 30)),
          _score(s2r.SLIDE, (0, 0), (9, 10))],
-        [_score(s2r.PENN, (4, 10), (10, 10)), _score(s2r.PENN, (2, 10), (8, 10)),
+        [_score(s2r.PENN, (4, 10), (10, 10)), _score(s2r.PENN, (6, 30), (26, 30)),
          _score(s2r.SLIDE, (0, 0), (10, 10))],
-        [_score(s2r.PENN, (0, 10), (5, 10)), _score(s2r.PENN, (0, 10), (7, 10)),
+        [_score(s2r.PENN, (0, 10), (2, 10)), _score(s2r.PENN, (0, 30), (18, 30)),
          _score(s2r.SLIDE, (0, 0), (5, 10))],
     ]  # fmt: skip
-    fa, hits = s2r.run_figures(runs, s2r.DETECTOR, s2r.PENN)
-    assert fa == [0.05, 0.3, 0.0] and hits == [0.2, 0.9, 0.6]
-    table = s2r.spread_table(runs, [s2r.DETECTOR])
-    assert "| 5.0% [0.0%, 30.0%] | 60.0% [20.0%, 90.0%] |" in table  # Penn
+    fa, hits = s2r.collection_figures(runs, s2r.DETECTOR, s2r.PENN)
+    assert fa == [0.025, 0.25, 0.0] and hits == [0.2, 0.9, 0.5]
+    # per file the shares would be fa 0.1, 0, 0.4, 0.2, 0, 0 and hits 0.3, 0.167, 1, 0.867, 0.2,
+    # 0.6: medians 0.05 and 0.45, not the runs' 0.025 and 0.5
+    table = s2r.collection_table(runs, [s2r.DETECTOR])
+    assert "| 2.5% [0.0%, 25.0%] | 50.0% [20.0%, 90.0%] |" in table  # Penn
     assert "| – | 90.0% [50.0%, 100.0%] |" in table  # the CSV: no hold frames
-    lines = s2r.spread_lines(runs, [s2r.DETECTOR])
-    assert "false alarms 5.0%" in lines[0] and lines[0].endswith("**met**")
-    assert "hits 60.0%" in lines[1] and lines[1].endswith("**NOT met**")
-    text = s2r.spread_markdown(runs, [s2r.DETECTOR], ["a", "b", "c"])
+    lines = s2r.collection_lines(runs, [s2r.DETECTOR])
+    assert "false alarms 2.5%" in lines[0] and lines[0].endswith("**met**")
+    assert "hits 50.0%" in lines[1] and lines[1].endswith("**NOT met**")
+    csv_only = [[r[2]] for r in runs]
+    assert "no Penn recordings" in s2r.collection_lines(csv_only, [s2r.DETECTOR])[0]
+    text = s2r.collection_markdown(runs, [s2r.DETECTOR], ["a", "b", "c"])
     assert text.startswith("### Over 3 simulated collections") and "each of a, b, c" in text
-    per_run = s2r.runs_payload(runs, [s2r.DETECTOR], ["a", "b", "c"])
-    assert per_run[1][s2r.DETECTOR][s2r.PENN] == {"false_alarms": 0.3, "hits": 0.9}
+    per_run = s2r.collections_payload(runs, [s2r.DETECTOR], ["a", "b", "c"])
+    assert per_run[1][s2r.DETECTOR][s2r.PENN] == {"false_alarms": 0.25, "hits": 0.9}
 
 
 def test_targets_need_the_default_detector(models: list[SlipModel], real: list[Trial]) -> None:
@@ -140,3 +145,18 @@ def test_realism_cli_bad_baseline_is_one_line(tmp_path: Path) -> None:
         )  # fmt: skip
         assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
         assert str(path) in result.stderr
+
+
+@pytest.mark.parametrize("n", ["0", "two"])
+def test_realism_cli_refuses_a_bad_collections_count_at_once(n: str) -> None:
+    """--collections is checked before any work: exit 2, one line naming the option."""
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [sys.executable, "-c", "import sys; from slipguard.cli import main; sys.exit(main())",
+         "realism", "--collections", n],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 2, result.stderr
+    assert "--collections" in result.stderr.strip().splitlines()[-1]
