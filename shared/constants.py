@@ -78,6 +78,10 @@ ELECTRODE_NORMALS = np.array(
 # --- Fingertip geometry and skin (docs/design.md §5-6; Narang et al., NVlabs/biotac_sim) ---
 TIP_RADIUS_M = 0.007
 TIP_CYLINDER_M = 0.012  # cylindrical part of the capsule; tip cap centre at x = 0
+# The Penn recordings' load (../shared/data/real/penn-haptics): tared Pdc counts of their
+# squeezes (median contact Pdc 151; their slides' 142.5), where the sensor's slide terms were
+# fitted and the realism collection for that source presses
+PENN_LOAD_PDC = 150.0
 
 # --- Learning problem (eq. 1, §3.3, §4.4) -------------------------------------------------
 HORIZONS_FRAMES = (0, 5, 10, 15, 20)  # tau_f; 0 is detection

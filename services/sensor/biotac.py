@@ -10,7 +10,7 @@ docs/design.md §6 (the relations live in skin.py, vibration.py, thermal.py). Pe
   10-1040 Hz AC coupling; plus noise.
 - Electrodes: Hertz footprint shifted by the skin's shear (ContactState.skin_shear, the arm's
   skin state; inferred from the tangential force when absent), the skin dragged over the core
-  by it (the finger's sides) and creeping on under a steady drag, ballooning with fluid
+  by it (the finger's sides) and creeping on while the skin slides, ballooning with fluid
   pressure, impedance to counts; electrode i is read at substep i (SynTouch frame order:
   E1..E19, Pdc, Tac, Tdc).
 - Tdc/Tac: the fluid cooling in contact, alike on every object over seconds, through the
@@ -42,7 +42,7 @@ from slipguard.messages import BioTacFrame, ContactState, Material
 from slipguard.sensor import lti, skin
 from slipguard.sensor.params import BioTacParams
 from slipguard.sensor.thermal import Thermal
-from slipguard.sensor.vibration import VibrationSources
+from slipguard.sensor.vibration import VibrationSources, sliding_share
 from slipguard.skin_mechanics import fem_pdc_counts
 
 __all__ = ["BioTacModel", "BioTacParams", "ContactError"]
@@ -247,8 +247,8 @@ class BioTacModel:
         shift = skin.shear_shift(ft[:NE], e_fn, mu) if shear is None else shear[:NE]
         nrm = _unit_normals(normal[:NE], e_fn)
         closure = skin.gap_closure(point[:NE], nrm, a[:NE], shift, p_fluid[:NE], self._balloon, p)
-        moving = mean_speed / (mean_speed + p.texture_speed_onset)  # the skin slides: 1
-        closure += self._drag(skin.skin_drag(point[:NE], shift, p_fluid[:NE], p), moving)
+        drag = skin.skin_drag(point[:NE], shift, p_fluid[:NE], p)
+        closure += self._drag(drag, sliding_share(mean_speed, p))
         area = float((a * a).sum()) * self._area_scale
         temps = self._thermal.step(area, mat.effusivity, mean_speed, float(a.max()), noise[-1])
         return closure, temps

@@ -14,7 +14,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 
-from slipguard.constants import PDC_FLUID_TAU_S, PDC_PA_PER_COUNT
+from slipguard.constants import PDC_FLUID_TAU_S, PDC_PA_PER_COUNT, PENN_LOAD_PDC
 from slipguard.skin_mechanics import DEFAULT_PDC_LAW, PDC_LAWS
 
 PAC_PA_PER_COUNT = 0.37  # manual: Pac 0.37 Pa/bit
@@ -122,7 +122,7 @@ class BioTacParams:
     slide_wobble_counts: float = 8.0  # RMS before the 10 Hz AC coupling, at the ref (fitted)
     slide_wobble_hz: float = 44.0  # corner of the low-pass (fitted, above)
     slide_wobble_order: int = 4  # Butterworth order: -80 dB/decade (Penn: -49, 30-100 Hz)
-    slide_wobble_pdc_ref: float = 150.0  # tared Pdc counts: the Penn squeezes' load
+    slide_wobble_pdc_ref: float = PENN_LOAD_PDC  # tared Pdc counts: the Penn load
     slide_wobble_pdc_exp: float = 0.7  # level ~ Pdc^0.7 (Penn's metal bar, above)
 
     # Incipient slip (Cattaneo-Mindlin annulus) micro-vibration before gross slip
@@ -181,8 +181,9 @@ class BioTacParams:
     # fitted on replays of CSV-like collections (their load and speed) to the CSVs' 27 counts:
     # exponent 0.25 reads 30, 0.5 reads 20, no law 47 (the note on issue 12). The training
     # targets (20-80 counts) lie between the two sources. Above the Penn load the drag follows
-    # the shear alone: Penn's own fingers (60-227 counts) grow only as Pdc^0.30 (r 0.65).
-    drag_pdc_ref: float = 150.0  # tared Pdc counts: the Penn slides' load
+    # the shear alone (~Fn^(2/3)), which grows faster than Penn's own fingers do (60-227
+    # counts: as Pdc^0.30, r 0.65, the creep mixed in): the model may out-grow Penn there.
+    drag_pdc_ref: float = PENN_LOAD_PDC  # tared Pdc counts: the Penn load
     drag_pdc_exp: float = 0.3  # (fitted)
     # The drag creeps while the skin slides: through every Penn slide (60 of 60 fingers, 1 cm/s
     # at ~142 counts) the side electrodes' drag jumps at the onset (~100 counts in 0.1-0.6 s)

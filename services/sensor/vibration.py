@@ -27,6 +27,12 @@ _ALIAS_HZ = 900.0  # texture tones fade out above the Pac band (no aliasing past
 _RAMP = np.arange(1, SUBSTEPS + 1) / SUBSTEPS  # envelope interpolation weights
 
 
+def sliding_share(speed: float, p: BioTacParams) -> float:
+    """How far the skin slides, 0..1: its mean slip speed (m/s) ramped in over
+    texture_speed_onset (0.91 at 1 cm/s); gates the sliding sources and the skin's creep."""
+    return speed / (speed + p.texture_speed_onset)
+
+
 class VibrationSources:
     """Stateful generator of one frame's resonance excitation, direct tones and wobble input."""
 
@@ -69,8 +75,7 @@ class VibrationSources:
         loading = min(rate / p.micro_rate_ref_n_per_s, p.micro_rate_cap)
         micro = p.micro_gain_counts * slip_annulus_fraction(r) * root_fn * loading
         # Sliding: amplitudes grow with speed (ramping in over texture_speed_onset).
-        moving = speed / (speed + p.texture_speed_onset)
-        moving *= (speed / p.texture_speed_ref) ** p.texture_speed_exp
+        moving = sliding_share(speed, p) * (speed / p.texture_speed_ref) ** p.texture_speed_exp
         rub = p.rub_gain_counts * (p.rub_smooth_floor + roughness) * root_fn * moving
         tex = p.texture_gain_counts * roughness * fn**p.texture_force_exp * moving
         alias = min(speed / wavelength / _ALIAS_HZ, 100.0) ** 8
@@ -81,9 +86,8 @@ class VibrationSources:
         follows the mean tared Pdc `pdc` while the skin slides at mean `speed` (m/s) and is
         ramped across the frame from the previous one's."""
         p = self.p
-        moving = speed / (speed + p.texture_speed_onset)
         load = max(pdc, 0.0) / p.slide_wobble_pdc_ref
-        env = p.slide_wobble_counts * load**p.slide_wobble_pdc_exp * moving
+        env = p.slide_wobble_counts * load**p.slide_wobble_pdc_exp * sliding_share(speed, p)
         out = (self.wobble_env + (env - self.wobble_env) * _RAMP) * z
         self.wobble_env = env
         return out

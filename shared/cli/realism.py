@@ -70,7 +70,7 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="sim-to-real without --train-dataset or --models: the number of simulated "
         "collections (224 trials each, seeds 0..N-1) the models learn from in turn; the report "
-        "adds their figures' median [min, max] (default %(default)s; each adds ~2 min)",
+        "adds their figures' median [min, max] (default %(default)s; each adds ~2-3 min)",
     )
     p.add_argument("--real", type=Path, help="real recordings (default: ../shared/data/real)")
     p.add_argument("--out", type=Path, default=Path("runs/realism"), help="report directory")

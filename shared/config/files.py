@@ -16,6 +16,7 @@ from slipguard.constants import (
     NOVEL_OBJECT,
     OBJECTS,
     P_THRESH_COUNTS,
+    PENN_LOAD_PDC,
     SENSOR_MODEL,
     SETTLE_FRAMES,
     SLIP_SPEED_THRESH_M_S,
@@ -100,7 +101,7 @@ SIM_TO_REAL_COLLECTIONS = 3
 # in its statistics about as much as in the real ones.
 REALISM_COLLECTS = {
     "penn-haptics": CollectConfig(objects=["box", "measuring_stick", "watering_can"],
-                                  target_pdc=[150.0], repetitions=2,
+                                  target_pdc=[PENN_LOAD_PDC], repetitions=2,
                                   survey_speed_min=0.01, survey_speed_max=0.01, survey_s=5.0),
     "biotac-slide": CollectConfig(objects=["ball", "box", "tape"], target_pdc=[35.0],
                                   repetitions=2, survey_speed_min=0.02, survey_speed_max=0.03,

@@ -233,7 +233,11 @@ def target_lines(penn: Sequence[FileScore], models: Sequence[str]) -> list[str]:
     if DETECTOR not in models or not penn:
         return [f"Targets not checked: no {DETECTOR} model or no Penn recordings."]
     c = pooled(penn, DETECTOR)
-    fa, hits = c.false_alarms, c.hits
+    return _target_pair(c.false_alarms, c.hits)
+
+
+def _target_pair(fa: float, hits: float) -> list[str]:
+    """The two target lines for a false-alarm and a hit share."""
     return [
         f"- hold false alarms {_pct(fa)} (target <= {_pct(HOLD_FA_MAX)}): "
         f"**{_met(fa <= HOLD_FA_MAX)}**",
@@ -290,12 +294,7 @@ def collection_lines(runs: Sequence[Sequence[FileScore]], models: Sequence[str])
     if not any(s.source == PENN for scores in runs for s in scores):
         return ["Targets not checked: no Penn recordings."]
     fa, hits = (_finite_median(v) for v in collection_figures(runs, DETECTOR, PENN))
-    return [
-        f"- hold false alarms {_pct(fa)} (target <= {_pct(HOLD_FA_MAX)}): "
-        f"**{_met(fa <= HOLD_FA_MAX)}**",
-        f"- slide hits {_pct(hits)} (target >= {_pct(SLIDE_HIT_MIN)}): "
-        f"**{_met(hits >= SLIDE_HIT_MIN)}**",
-    ]
+    return _target_pair(fa, hits)
 
 
 def collection_markdown(runs: Sequence[Sequence[FileScore]], models: Sequence[str],
