@@ -202,9 +202,14 @@ def file_table(scores: Sequence[FileScore], models: Sequence[str]) -> str:
     return md_table(header, rows)
 
 
+def _finite(values: Sequence[float]) -> np.ndarray:
+    """The finite values (shares are NaN for a file or run without such frames)."""
+    v = np.asarray(values, dtype=np.float64)
+    return v[np.isfinite(v)]
+
+
 def _file_range(scores: Sequence[FileScore], model: str, attr: str) -> str:
-    values = np.array([getattr(s.counts[model], attr) for s in scores], dtype=np.float64)
-    values = values[np.isfinite(values)]
+    values = _finite([getattr(s.counts[model], attr) for s in scores])
     return f"{_pct(values.min())}..{_pct(values.max())}" if len(values) else "–"
 
 
@@ -248,15 +253,13 @@ def _target_pair(fa: float, hits: float) -> list[str]:
 
 def _finite_median(values: Sequence[float]) -> float:
     """Median of the finite values (NaN if none; with two, their midpoint)."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
+    v = _finite(values)
     return float(np.median(v)) if len(v) else math.nan
 
 
 def _median_range(values: Sequence[float]) -> str:
     """The finite values' median [min, max] as percentages ("–" if none)."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
+    v = _finite(values)
     if not len(v):
         return "–"
     return f"{_pct(_finite_median(v))} [{_pct(float(v.min()))}, {_pct(float(v.max()))}]"
