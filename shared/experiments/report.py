@@ -148,8 +148,54 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
             "said_share": float(said.mean()) if len(said) else None,
             "alarmed": began is not None and bool(slip[began]),
             "settle_said": float(slip[pinned].mean()) if len(pinned) else None,
+            **press_angles(trace, modes),
         })  # fmt: skip
     return out
+
+
+def _angle_deg(vectors: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Angles (degrees) of the finite, non-zero rows of `vectors` from the unit `axis`."""
+    v = vectors[np.isfinite(vectors).all(axis=1)]
+    norm = np.linalg.norm(v, axis=1)
+    v, norm = v[norm > 0], norm[norm > 0]
+    return np.degrees(np.arccos(np.clip(v @ axis / norm, -1.0, 1.0)))
+
+
+def press_angles(trace: dict, modes: np.ndarray) -> dict[str, float | None]:
+    """Median angle from the wall's true normal (into the wall) of eq. (11)'s command while
+    stabilizing (`press_deg`), and of the electrodes' normal estimate on the pinned, still
+    contact (`still_deg`); None where the trace holds no such frames (or no cmd / normal)."""
+    from slipguard.trials import WALL_EXIT
+
+    into = -WALL_EXIT
+    out: dict[str, float | None] = {"press_deg": None, "still_deg": None}
+    for key, name, mode in (("press_deg", "cmd", "stabilize"), ("still_deg", "normal", "settle")):
+        if name in trace and len(a := _angle_deg(trace[name][modes == mode], into)):
+            out[key] = float(np.median(a))
+    return out
+
+
+def press_check(cells: list[dict]) -> tuple[str, str, str] | None:
+    """How far off the wall's normal eq. (11) pushes, with N estimated from the electrodes."""
+    press = [c["press_deg"] for c in cells if c.get("press_deg") is not None]
+    still = [c["still_deg"] for c in cells if c.get("still_deg") is not None]
+    if not press:
+        return None
+    p10, p50, p90 = np.percentile(press, [10, 50, 90])
+    measured = (
+        f"median {p50:.0f} deg [p10 {p10:.0f}, p90 {p90:.0f}] over {len(press)} trials "
+        f"(cos {np.cos(np.radians(p50)):.2f} of delta into the wall)"
+    )
+    for name, held in (("held", True), ("dropped", False)):
+        if got := [c["press_deg"] for c in cells
+                   if c.get("press_deg") is not None and c["held"] == held]:  # fmt: skip
+            measured += f"; {name} {np.median(got):.0f} deg ({len(got)})"
+    if still:
+        measured += f"; the estimate on the pinned, still contact: {np.median(still):.0f} deg"
+    return ("(where eq. (11) pushes) the command's angle from the wall's normal while "
+            "stabilizing (N from the electrodes, re-estimated every frame), per trial's median",
+            measured,
+            "measured")  # fmt: skip
 
 
 def _quartiles(values: list) -> str:
@@ -223,6 +269,8 @@ def plane_checks(rows: list[dict], cells: list[dict]) -> list[tuple[str, str, st
                     f"{len(toward)}/{len(cells)} trials; held {sum(c['held'] for c in toward)}"
                     f", slip said in {sum(c['response'] is not None for c in toward)}",
                     "measured"))  # fmt: skip
+    if row := press_check(cells):
+        out.append(row)
     return out
 
 

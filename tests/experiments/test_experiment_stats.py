@@ -659,3 +659,38 @@ def test_closed_loop_reads_the_bursts_true_sliding_from_the_traces(tmp_path):
                     "sliding": np.array([fast, 0, 0, fast, 0, fast, 0])})  # fmt: skip
     cell = closed_loop(store, [row])[0]
     assert cell["bursts"] == [2, 1] and cell["burst_slid"] == [(fast / 2, 0.5), (0.0, 0.0)]
+
+
+def test_closed_loop_measures_how_far_off_the_wall_s_normal_eq_11_pushes(tmp_path):
+    """From a real stored trace: the command's angle from the wall's normal (into the wall,
+    +x) over the stabilizing frames, the estimate's over the settle; the check reports both."""
+    from slipguard.experiments.report import closed_loop, press_check
+    from slipguard.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path / "plane")
+    modes = ["waiting", "settle", "settle", "exit", "stabilize", "stabilize", "stabilize"]
+    t30 = np.radians(30.0)
+    cmd = np.array(
+        [
+            [0, 0, 0],
+            [0, 0, 0],
+            [0, 0, 0],
+            [-0.05, 0, 0.02],  # the exit: not a press
+            [0.02 * np.cos(t30), 0.02 * np.sin(t30), 0],  # 30 deg off
+            [0.02, 0, 0],  # on the normal
+            [0, 0, 0],  # a zero command: no press
+        ]
+    )
+    normal = np.array([[np.nan] * 3, [1, 0, 0], [np.cos(0.1), 0, np.sin(0.1)], *[[1, 0, 0]] * 4])
+    row = {"trial": 0, "feature": "delta", "tau": 0, "object": "box", "dropped": True,
+           "slide_onset": -1, "exit_velocity": [-0.05, 0.0, 0.0], "pinned_force": 7.0}  # fmt: skip
+    store.add(row, {"mode": np.array(modes), "slip": np.zeros(7, bool), "pdc": np.full(7, 100.0),
+                    "cmd": cmd, "normal": normal})  # fmt: skip
+    cell = closed_loop(store, [row])[0]
+    assert cell["press_deg"] == pytest.approx(15.0)  # the median of 30 and 0
+    assert cell["still_deg"] == pytest.approx(np.degrees(0.1) / 2)
+    name, measured, verdict = press_check([cell])
+    assert measured.startswith("median 15 deg") and "dropped 15 deg (1)" in measured
+    assert "held" not in measured.split(";")[1] and verdict == "measured"
+    old = closed_loop(store, [row])[0] | {"press_deg": None}
+    assert press_check([old]) is None  # a store without commands: no row
