@@ -109,14 +109,16 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
     model's slip bursts from its first slip said in the exit on, whether stabilizing ran for the
     campaign's whole trial_max_s, whether the exit pushed toward the plane (its component away
     from the wall < 0), and whether slip was already said on the pinned, still object: on the
-    frame the exit began (`alarmed`) and over the settle (`settle_said`)."""
+    frame the exit began (`alarmed`) and over the settle (`settle_said`); where eq. (11)
+    pushed (`press_angles`) and how its N was taken (the campaign's `press_normal`)."""
     import json
 
     from slipguard.experiments import stats as st
     from slipguard.trials import WALL_EXIT
 
     settings = store.root / "campaign.json"
-    max_s = json.loads(settings.read_text()).get("trial_max_s") if settings.exists() else None
+    stored = json.loads(settings.read_text()) if settings.exists() else {}
+    max_s = stored.get("trial_max_s")
     full = round(FRAME_HZ * (max_s or TRIAL_MAX_S))
     out = []
     for r in rows:
@@ -149,6 +151,7 @@ def closed_loop(store: ResultStore, rows: list[dict]) -> list[dict]:
             "alarmed": began is not None and bool(slip[began]),
             "settle_said": float(slip[pinned].mean()) if len(pinned) else None,
             **press_angles(trace, modes),
+            "press_normal": stored.get("press_normal", "live"),
         })  # fmt: skip
     return out
 
@@ -192,8 +195,16 @@ def press_check(cells: list[dict]) -> tuple[str, str, str] | None:
             measured += f"; {name} {np.median(got):.0f} deg ({len(got)})"
     if still:
         measured += f"; the estimate on the pinned, still contact: {np.median(still):.0f} deg"
+    how = {c.get("press_normal", "live") for c in cells}
+    n_from = (
+        "re-estimated every frame"
+        if how == {"live"}
+        else "held from the exit's start"
+        if how == {"exit"}
+        else "live and held trials mixed"
+    )
     return ("(where eq. (11) pushes) the command's angle from the wall's normal while "
-            "stabilizing (N from the electrodes, re-estimated every frame), per trial's median",
+            f"stabilizing (N from the electrodes, {n_from}), per trial's median",
             measured,
             "measured")  # fmt: skip
 

@@ -662,16 +662,21 @@ def test_closed_loop_reads_the_bursts_true_sliding_from_the_traces(tmp_path):
 
 
 def test_closed_loop_measures_how_far_off_the_wall_s_normal_eq_11_pushes(tmp_path):
-    """From a real stored trace: the command's angle from the wall's normal (into the wall,
-    +x) over the stabilizing frames, the estimate's over the settle; the check reports both."""
+    """From real stored traces: the command's angle from the wall's normal (into the wall, +x)
+    over the stabilizing frames, the estimate's over the settle (unknown normals left out);
+    the check reports both, held and dropped apart, and says how N was taken."""
+    import json
+
     from slipguard.experiments.report import closed_loop, press_check
     from slipguard.experiments.store import ResultStore
 
     store = ResultStore(tmp_path / "plane")
-    modes = ["waiting", "settle", "settle", "exit", "stabilize", "stabilize", "stabilize"]
+    (store.root / "campaign.json").write_text(json.dumps({"press_normal": "exit"}))
+    modes = ["waiting", "settle", "settle", "settle", "exit", "stabilize", "stabilize", "stabilize"]
     t30 = np.radians(30.0)
     cmd = np.array(
         [
+            [0, 0, 0],
             [0, 0, 0],
             [0, 0, 0],
             [0, 0, 0],
@@ -681,16 +686,25 @@ def test_closed_loop_measures_how_far_off_the_wall_s_normal_eq_11_pushes(tmp_pat
             [0, 0, 0],  # a zero command: no press
         ]
     )
-    normal = np.array([[np.nan] * 3, [1, 0, 0], [np.cos(0.1), 0, np.sin(0.1)], *[[1, 0, 0]] * 4])
-    row = {"trial": 0, "feature": "delta", "tau": 0, "object": "box", "dropped": True,
-           "slide_onset": -1, "exit_velocity": [-0.05, 0.0, 0.0], "pinned_force": 7.0}  # fmt: skip
-    store.add(row, {"mode": np.array(modes), "slip": np.zeros(7, bool), "pdc": np.full(7, 100.0),
-                    "cmd": cmd, "normal": normal})  # fmt: skip
-    cell = closed_loop(store, [row])[0]
-    assert cell["press_deg"] == pytest.approx(15.0)  # the median of 30 and 0
-    assert cell["still_deg"] == pytest.approx(np.degrees(0.1) / 2)
-    name, measured, verdict = press_check([cell])
-    assert measured.startswith("median 15 deg") and "dropped 15 deg (1)" in measured
-    assert "held" not in measured.split(";")[1] and verdict == "measured"
-    old = closed_loop(store, [row])[0] | {"press_deg": None}
-    assert press_check([old]) is None  # a store without commands: no row
+    normal = np.array(
+        [[1, 0, 0], [1, 0, 0], [np.cos(0.1), 0, np.sin(0.1)], [np.nan] * 3, *[[1, 0, 0]] * 4]
+    )  # the settle's unknown normal is left out: the median of 0 and 0.1 rad
+    rows = []
+    for trial, dropped in enumerate((True, False)):
+        row = {"trial": trial, "feature": "delta", "tau": 0, "object": "box",
+               "dropped": dropped, "slide_onset": -1, "exit_velocity": [-0.05, 0.0, 0.0],
+               "pinned_force": 7.0}  # fmt: skip
+        arrays = {"mode": np.array(modes), "slip": np.zeros(8, bool), "pdc": np.full(8, 100.0),
+                  "normal": normal}  # fmt: skip
+        store.add(row, arrays | ({"cmd": cmd} if dropped else {}))  # the held one: no commands
+        rows.append(row)
+    dropped, held = closed_loop(store, rows)
+    assert dropped["press_deg"] == pytest.approx(15.0)  # the median of 30 and 0
+    assert dropped["still_deg"] == pytest.approx(np.degrees(0.1) / 2)
+    assert held["press_deg"] is None and held["still_deg"] == pytest.approx(np.degrees(0.1) / 2)
+    name, measured, verdict = press_check([dropped, held])
+    assert "held from the exit's start" in name and verdict == "measured"
+    assert measured.startswith("median 15 deg [p10 15, p90 15] over 1 trials")
+    assert "dropped 15 deg (1)" in measured and "held " not in measured  # none held pressed
+    assert measured.endswith("the estimate on the pinned, still contact: 3 deg")
+    assert press_check([held]) is None  # no commands stored: no row
