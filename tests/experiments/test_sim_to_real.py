@@ -130,19 +130,24 @@ def test_train_models_makes_the_six_models(quick_dataset: Path, tmp_path: Path) 
     assert s2r.DETECTOR in {m.name for m in models}
 
 
-def test_realism_cli_bad_baseline_is_one_line(tmp_path: Path) -> None:
-    """A bad --baseline fails at once (before collecting or training), as one line, exit 2."""
+def _realism_cli(*args: str):
+    """`slipguard realism` with `args` in a fresh interpreter (exit code and stderr kept)."""
     import subprocess
     import sys
 
+    return subprocess.run(
+        [sys.executable, "-c", "import sys; from slipguard.cli import main; sys.exit(main())",
+         "realism", *args],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+
+
+def test_realism_cli_bad_baseline_is_one_line(tmp_path: Path) -> None:
+    """A bad --baseline fails at once (before collecting or training), as one line, exit 2."""
     bad = tmp_path / "realism.json"
     bad.write_text("{oops")
     for path in (bad, tmp_path / "missing.json"):
-        result = subprocess.run(
-            [sys.executable, "-c", "import sys; from slipguard.cli import main; sys.exit(main())",
-             "realism", "--baseline", str(path)],
-            capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
+        result = _realism_cli("--baseline", str(path))
         assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
         assert str(path) in result.stderr
 
@@ -150,13 +155,6 @@ def test_realism_cli_bad_baseline_is_one_line(tmp_path: Path) -> None:
 @pytest.mark.parametrize("n", ["0", "two"])
 def test_realism_cli_refuses_a_bad_collections_count_at_once(n: str) -> None:
     """--collections is checked before any work: exit 2, one line naming the option."""
-    import subprocess
-    import sys
-
-    result = subprocess.run(
-        [sys.executable, "-c", "import sys; from slipguard.cli import main; sys.exit(main())",
-         "realism", "--collections", n],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+    result = _realism_cli("--collections", n)
     assert result.returncode == 2, result.stderr
     assert "--collections" in result.stderr.strip().splitlines()[-1]
