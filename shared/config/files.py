@@ -86,9 +86,9 @@ SIM_TO_REAL_COLLECT = CollectConfig(
     target_pdc=list(STABILIZATION_TARGET_PDC), repetitions=2
 )  # `slipguard realism`'s sim-to-real models: every object at the loads the served models of
 # the demo and the campaigns learn (224 trials), so the check judges what the product serves
-# The sim-to-real figures of one collection move with which trials its train half holds (the
-# default detector's Penn hits over three collections' train halves: 40-75% on 0.8 s slides,
-# 85-95% on the 5 cm ones): the check learns this many collections in turn (seeds 0..n-1)
+# The sim-to-real figures of one collection swing with which trials its train half holds (the
+# default detector's Penn hits on the train half of one such collection: 40-45% over forest
+# seeds, its test half 84-86%): the check learns this many collections in turn (seeds 0..n-1)
 SIM_TO_REAL_COLLECTIONS = 3
 # `slipguard realism`: one collection per real source, at its load, its sliding speed and on
 # objects like its own. Penn: a cork block and a metal bar (the catalogue's flat, stiff box and
