@@ -122,12 +122,9 @@ TARGET_PDC = (20.0, 50.0, 80.0)  # tared Pdc targets of the surveying controller
 TRIALS_PER_PRESSURE = 10  # per procedure and object
 SURVEY_SPEED_MAX = 0.05  # m/s, never exceeded by v_des (eq. 10)
 STATIC_HOLD_S = 1.0
-# How far a slip trial's tangential motion goes (§3.2 gives neither its length nor its time):
-# the one real rig's, Penn's 5 cm slide (Penn-haptics-bolt at the recordings' commit 441c64d,
-# gripper_controller.cpp SlideArmDistance = 0.05), so a slide lasts SURVEY_M / speed, 1-5 s at
-# §3.2's 1-5 cm/s. The realism collections slide as long as their sources do instead
-# (config.files.REALISM_COLLECTS).
-SURVEY_M = 0.05
+# How long a slip trial's tangential motion lasts (§3.2 gives no duration: ours); the realism
+# collections slide as long as their real sources do (config.files.REALISM_COLLECTS).
+SURVEY_S = 0.8
 SURVEY_S_MAX = 5.0  # s: the Penn slides' length (a longer slide lengthens the trial's cap)
 TRAIN_TRIALS, TEST_TRIALS = 7, 3  # split per (object, pressure, procedure)
 

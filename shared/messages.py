@@ -25,6 +25,7 @@ from slipguard.constants import (
     SENSOR_MODEL,
     SERVO_TIME_CONSTANT_S,
     SUBSTEPS,
+    SURVEY_S,
     SURVEY_S_MAX,
     TRIAL_MAX_S,
 )
@@ -240,7 +241,7 @@ class CollectionPlan(_Message, frozen=True, kw_only=True):
     settle_frames: Annotated[int, Meta(ge=1)]  # frames at the target before the survey
     start_offset: Annotated[list[float], Meta(min_length=2, max_length=2)]  # m, x y (sim)
     rotations_deg: Annotated[list[float], Meta(min_length=2, max_length=2)]  # Fig. 5a (sim)
-    survey_s: Annotated[float, Meta(gt=0.0, le=SURVEY_S_MAX)]  # s, the slip trial's slide
+    survey_s: Annotated[float, Meta(gt=0.0, le=SURVEY_S_MAX)] = SURVEY_S  # s, the slide's length
 
 
 TipLawName = Literal[tuple(TIP_LAWS)]  # the laws a trial may name (skin_mechanics)

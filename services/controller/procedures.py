@@ -32,8 +32,7 @@ from slipguard.constants import (
     P_THRESH_COUNTS,
     SETTLE_FRAMES,
     STATIC_HOLD_S,
-    SURVEY_M,
-    SURVEY_S_MAX,
+    SURVEY_S,
     SURVEY_SPEED_MAX,
     X_ELECTRODES,
     X_PDC,
@@ -69,7 +68,7 @@ class ProcedurePlan:
     target_pdc: float  # tared counts
     survey_speed: float = 0.0  # m/s, <= SURVEY_SPEED_MAX
     survey_angle: float = 0.0  # rad, direction in the tangent plane at survey start
-    survey_s: float | None = None  # s, the slip trial's slide; None: SURVEY_M at survey_speed
+    survey_s: float = SURVEY_S  # duration of the tangential motion (slip trial)
     rest_frames: int = 20  # no-contact frames averaged into the baseline
     settle_frames: int = SETTLE_FRAMES  # frames within tolerance before the survey starts
     settle_tolerance: float = 0.25  # fraction of the target pressure
@@ -88,16 +87,6 @@ class ProcedurePlan:
             raise ValueError(f"survey speed {self.survey_speed} m/s exceeds {SURVEY_SPEED_MAX}")
         if self.target_pdc <= 0:
             raise ValueError(f"target pressure must be positive, got {self.target_pdc}")
-
-    @property
-    def slide_s(self) -> float:
-        """How long the slip trial's tangential motion lasts (s)."""
-        return self.survey_s if self.survey_s is not None else slide_seconds(self.survey_speed)
-
-
-def slide_seconds(speed: float, distance: float = SURVEY_M) -> float:
-    """A slide's duration: `distance` (m) at `speed` (m/s), at most SURVEY_S_MAX."""
-    return min(SURVEY_S_MAX, distance / speed) if speed > 0 else SURVEY_S_MAX
 
 
 def tangent_direction(normal: np.ndarray, angle: float) -> np.ndarray:
@@ -180,7 +169,7 @@ class CollectionProcedure:
 
     def _survey_step(self, pdc: float) -> np.ndarray:
         plan = self.plan
-        duration = plan.slide_s if plan.procedure == "slip" else STATIC_HOLD_S
+        duration = plan.survey_s if plan.procedure == "slip" else STATIC_HOLD_S
         if self._frames_in_phase >= duration * FRAME_HZ:
             self._enter(Phase.RETREAT)
         if plan.procedure == "static":

@@ -20,7 +20,7 @@ from slipguard.constants import (
     SENSOR_MODEL,
     SETTLE_FRAMES,
     SLIP_SPEED_THRESH_M_S,
-    SURVEY_M,
+    SURVEY_S,
     SURVEY_S_MAX,
     SURVEY_SPEED_MAX,
     TARGET_PDC,
@@ -51,8 +51,7 @@ class CollectConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     tilt_deg: Annotated[float, Meta(ge=0, le=45)] = 15.0  # range of the two random rotations
     survey_speed_min: Annotated[float, Meta(ge=0, le=SURVEY_SPEED_MAX)] = 0.01  # m/s
     survey_speed_max: Annotated[float, Meta(ge=0, le=SURVEY_SPEED_MAX)] = SURVEY_SPEED_MAX
-    survey_m: Annotated[float, Meta(gt=0)] = SURVEY_M  # how far a slip trial slides, m
-    survey_s: Annotated[float, Meta(gt=0, le=SURVEY_S_MAX)] | None = None  # or for how long, s
+    survey_s: Annotated[float, Meta(gt=0, le=SURVEY_S_MAX)] = SURVEY_S  # a slip trial's slide, s
     # The survey starts after SETTLE_FRAMES..settle_frames_max frames in the target band
     # (uniform per trial); the default, a fixed SETTLE_FRAMES, lets a model time the onset
     settle_frames_max: Annotated[int, Meta(ge=SETTLE_FRAMES)] = SETTLE_FRAMES
@@ -98,12 +97,12 @@ SIM_TO_REAL_COLLECTIONS = 3
 # SlideArmDistance = 0.05, biotac_arm_controller.cpp slide_down over 5 s). The slide CSVs:
 # ~34 counts at a constant ~0.02-0.03 m/s (their README; 0.025 measured), materials unnamed,
 # sliding for their whole ~6 s (a median 604 slip frames): slid for SURVEY_S_MAX (5 s). Each
-# slides about as long as its source (the Penn one its 5 cm too), so the slide's onset weighs
+# slides about as long as its source, not the collection's 0.8 s, so the slide's onset weighs
 # in its statistics about as much as in the real ones.
 REALISM_COLLECTS = {
     "penn-haptics": CollectConfig(objects=["box", "measuring_stick", "watering_can"],
                                   target_pdc=[PENN_LOAD_PDC], repetitions=2,
-                                  survey_speed_min=0.01, survey_speed_max=0.01),
+                                  survey_speed_min=0.01, survey_speed_max=0.01, survey_s=5.0),
     "biotac-slide": CollectConfig(objects=["ball", "box", "tape"], target_pdc=[35.0],
                                   repetitions=2, survey_speed_min=0.02, survey_speed_max=0.03,
                                   survey_s=SURVEY_S_MAX),

@@ -30,13 +30,14 @@ from slipguard.constants import (
     LABEL_SLIP,
     LABEL_STATIC,
     SETTLE_FRAMES,
+    SURVEY_S,
     X_ELECTRODES,
     X_PAC,
     X_PDC,
     X_TAC,
     X_TDC,
 )
-from slipguard.controller.procedures import PD_LOOP, ProcedurePlan, slide_seconds, survey_loop
+from slipguard.controller.procedures import PD_LOOP, ProcedurePlan, survey_loop
 from slipguard.data.dataset import (
     FORMAT_VERSION,
     DatasetError,
@@ -64,7 +65,7 @@ from slipguard.tactile.labels import LABEL_SCHEMES, frame_sliding_speed, trial_l
 if TYPE_CHECKING:
     from slipguard.stack.driver import StackDriver
 
-TRIAL_S_BEYOND_SLIDE = 7.2  # hard cap on a trial's length (s) beside its slide
+MAX_TRIAL_S = 8.0  # hard cap on a trial's length with the default slide (SURVEY_S)
 SURVEY_BAND = 0.5  # a survey frame within this share of the target counts as held
 
 
@@ -109,8 +110,7 @@ def trial_seed(seed: int, spec: CollectionTrial) -> int:
 
 def collection_spec(spec: CollectionTrial, seed: int, config: CollectConfig) -> TrialSpec:
     """The TrialSpec of one §3.2 trial: its random draws (Fig. 5a's rotations, the survey's
-    speed and direction, the start offset, a random settle) from the trial seed; the slide
-    lasts the config's survey_s, else its survey_m at the drawn speed."""
+    speed and direction, the start offset, a random settle) from the trial seed."""
     tseed = trial_seed(seed, spec)
     rng = np.random.default_rng(tseed)
     rolls = rng.uniform(-config.tilt_deg, config.tilt_deg, size=2)
@@ -120,12 +120,11 @@ def collection_spec(spec: CollectionTrial, seed: int, config: CollectConfig) -> 
     settle = SETTLE_FRAMES
     if config.settle_frames_max > SETTLE_FRAMES:  # drawn last: the default draws nothing more
         settle = int(rng.integers(SETTLE_FRAMES, config.settle_frames_max + 1))
-    slide_s = config.survey_s or slide_seconds(speed, config.survey_m)
     plan = CollectionPlan(procedure=spec.procedure, target_pdc=float(spec.target_pdc),
                           survey_speed=speed, survey_angle=angle, settle_frames=settle,
-                          survey_s=slide_s,
+                          survey_s=config.survey_s,
                           start_offset=offset.tolist(), rotations_deg=rolls.tolist())  # fmt: skip
-    cap_s = TRIAL_S_BEYOND_SLIDE + slide_s  # a longer slide, a longer trial
+    cap_s = MAX_TRIAL_S + config.survey_s - SURVEY_S  # a longer slide, a longer trial
     return TrialSpec(trial=0, scenario="collect", object=spec.object, seed=tseed, model="",
                      exit_velocity=[0.0, 0.0, 0.0], max_frames=round(cap_s * FRAME_HZ),
                      collection=plan, physics=config.physics)  # fmt: skip

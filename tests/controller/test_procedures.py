@@ -74,7 +74,7 @@ def test_a_collection_plan_takes_its_pressure_loop_from_the_rig():
     from slipguard.skin_mechanics import fem_pdc_stiffness
 
     def gains(target: float, rig: RigPhysics) -> SurveyGains:
-        plan = CollectionPlan(procedure="static", target_pdc=target, settle_frames=15, survey_s=1.0,
+        plan = CollectionPlan(procedure="static", target_pdc=target, settle_frames=15,
                               start_offset=[0.0, 0.0], rotations_deg=[0.0, 0.0])  # fmt: skip
         return procedure_plan(plan, rig).gains
 
@@ -187,7 +187,7 @@ def test_a_trial_rests_approaches_settles_surveys_and_retreats(procedure):
     settle = run(proc, [50.0] * plan.settle_frames)
     assert proc.phase == Phase.SURVEY and proc.reached_target
     assert [p for p, _ in settle][:-1] == [Phase.APPROACH] * (plan.settle_frames - 1)
-    hold = plan.slide_s if procedure == "slip" else STATIC_HOLD_S
+    hold = plan.survey_s if procedure == "slip" else STATIC_HOLD_S
     survey = run(proc, [50.0] * int(round(hold * FRAME_HZ)))
     speeds = [np.linalg.norm(v - (v @ DOWN) * DOWN) for _, v in survey[:-1]]
     want = plan.survey_speed if procedure == "slip" else 0.0
@@ -235,7 +235,7 @@ def test_a_slide_ramps_in_over_the_integral_time_and_integrates_only_then():
                                          gains.max_correction), rel=1e-9)  # fmt: skip
     run(proc, [50.0] * plan.settle_frames)
     assert proc.phase == Phase.SURVEY
-    survey = run(proc, [50.0] * int(plan.slide_s * FRAME_HZ - 1))
+    survey = run(proc, [50.0] * int(plan.survey_s * FRAME_HZ - 1))
     speeds = np.array([np.linalg.norm(v - (v @ DOWN) * DOWN) for _, v in survey])
     ramp = np.minimum(1.0, np.arange(1, len(speeds) + 1) / (gains.ti * FRAME_HZ))
     np.testing.assert_allclose(speeds, plan.survey_speed * ramp, rtol=1e-9)

@@ -360,13 +360,11 @@ def test_the_survey_speed_is_drawn_within_the_configured_range():
         CollectConfig(survey_speed_min=0.04, survey_speed_max=0.02)
 
 
-def test_a_slip_trial_slides_the_configured_distance_or_time():
-    """A slip trial slides `survey_m` (5 cm, the Penn rig's) at its drawn speed, or for
-    `survey_s` where a collection sets one (the realism collections slide their sources' time),
-    capped at SURVEY_S_MAX; a static trial still holds for STATIC_HOLD_S; a manifest of the
-    fixed 0.8 s slide decodes with it and resumes as it was."""
-    from slipguard.constants import STATIC_HOLD_S, SURVEY_M, SURVEY_S_MAX
-    from slipguard.experiments.collect import collection_spec
+def test_a_slip_trial_slides_for_the_configured_time():
+    """`survey_s` reaches the controller: a slip trial slides for it (the realism collections
+    slide their sources' 5 s, the training collection §3.2's short stroke), a static trial
+    still holds for STATIC_HOLD_S, and a dataset written before the key resumes at its 0.8 s."""
+    from slipguard.constants import STATIC_HOLD_S, SURVEY_S, SURVEY_S_MAX
     from slipguard.messages import decode_stored
 
     def survey_frames(config: CollectConfig, procedure: str) -> int:
@@ -374,17 +372,13 @@ def test_a_slip_trial_slides_the_configured_distance_or_time():
         return collect_trial(spec, 0, config).meta["survey_frames"]
 
     base = CollectConfig(objects=["box"], target_pdc=[150.0], repetitions=1,
-                         survey_speed_min=0.025, survey_speed_max=0.025)  # fmt: skip
-    timed = msgspec.structs.replace(base, survey_s=1.2)
-    assert abs(survey_frames(base, "slip") - SURVEY_M / 0.025 * FRAME_HZ) <= 1
-    assert abs(survey_frames(timed, "slip") - 1.2 * FRAME_HZ) <= 1
-    assert abs(survey_frames(timed, "static") - STATIC_HOLD_S * FRAME_HZ) <= 1
-    slow = msgspec.structs.replace(base, survey_speed_min=0.005, survey_speed_max=0.005)
-    assert {collection_spec(s, 0, slow).collection.survey_s
-            for s in plan_trials(slow, 0)} == {SURVEY_S_MAX}  # 10 s at 5 mm/s: capped  # fmt: skip
-    old = {**msgspec.to_builtins(base), "survey_s": 0.8}
-    old.pop("survey_m")
-    assert decode_stored(old, CollectConfig) == msgspec.structs.replace(base, survey_s=0.8)
+                         survey_speed_min=0.01, survey_speed_max=0.01)  # fmt: skip
+    longer = msgspec.structs.replace(base, survey_s=2.0)
+    assert abs(survey_frames(base, "slip") - SURVEY_S * FRAME_HZ) <= 1
+    assert abs(survey_frames(longer, "slip") - 2.0 * FRAME_HZ) <= 1
+    assert abs(survey_frames(longer, "static") - STATIC_HOLD_S * FRAME_HZ) <= 1
+    old = {k: v for k, v in msgspec.to_builtins(base).items() if k != "survey_s"}
+    assert decode_stored(old, CollectConfig) == base  # an older manifest's config
     with pytest.raises(msgspec.ValidationError, match="survey_s"):
         msgspec.convert({"survey_s": SURVEY_S_MAX + 1}, CollectConfig)
 
