@@ -123,10 +123,12 @@ TRIALS_PER_PRESSURE = 10  # per procedure and object
 SURVEY_SPEED_MAX = 0.05  # m/s, never exceeded by v_des (eq. 10)
 STATIC_HOLD_S = 1.0
 # How long a slip trial's tangential motion lasts (§3.2 gives no duration: ours); the realism
-# collections slide as long as their real sources do (config.files.REALISM_COLLECTS). Short, as
-# §3.5 has the paper's data: a classifier calling nothing slip scores above 90% accuracy there,
-# so slip is under 10% of its contact frames (0.8 s: 19%; 5 cm slides, 1-5 s: 35-38%). Longer,
-# steadier slides teach the steady Penn slides but answer the plane's exit later (issue 12).
+# collections slide as long as their real sources do (config.files.REALISM_COLLECTS). Short,
+# since in the paper "the surveying motions only represent a small part of each data collection
+# trial" and a classifier calling nothing slip scores above 90% accuracy (§3.5): slip is under
+# 10% of the paper's contact frames (0.8 s slides: 19-20% of the sim-to-real collections', 2x
+# already; 5 cm slides, 1-5 s: 35-38%). Models trained on 5 cm slides learn the steady Penn
+# slides but press later at the plane's exit (issue 12's note of 2026-12-25).
 SURVEY_S = 0.8
 SURVEY_S_MAX = 5.0  # s: the Penn slides' length (a longer slide lengthens the trial's cap)
 TRAIN_TRIALS, TEST_TRIALS = 7, 3  # split per (object, pressure, procedure)
