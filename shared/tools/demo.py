@@ -32,6 +32,10 @@ from slipguard.trials import plane_trial
 PREDICTOR = "delta-forest-t10-S2"  # slipguard train --quick makes both
 DETECTOR = "delta-forest-t00-S2"
 DEMO_OBJECTS = ("box", "tape", "ball")  # the objects of `collect --quick`
+# Trials per object and model: at 2 (6 a controller) the table ranked the two by chance (the
+# demo's models, in process over 10 a object: prediction held 16/30, detection 3/30); at 5
+# through the stack 5/15 against 2/15, in ~3 min once the models exist.
+DEMO_TRIALS = 5
 
 
 def prepare(out: Path, collection: CollectConfig | None = None) -> Path:
@@ -138,7 +142,7 @@ def add_subcommand(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="dataset, models, log")
     p.add_argument("--objects", default=",".join(DEMO_OBJECTS), help="comma-separated objects")
-    p.add_argument("--trials", type=int, default=2, help="trials per object and model")
+    p.add_argument("--trials", type=int, default=DEMO_TRIALS, help="trials per object and model")
     p.add_argument("--seed", type=int, default=0, help="first trial seed")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--router", action="store_true", help="a zenoh router, services as clients")
